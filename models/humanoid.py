@@ -46,6 +46,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
+
 from shelfpick.models.items import Primitive
 from shelfpick.models.parsing import make_parser, package_uri
 

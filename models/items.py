@@ -27,6 +27,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex, SpatialInertia, UnitInertia
+
 from shelfpick.models.catalog import CatalogItem, item_by_name, item_names
 from shelfpick.models.parsing import make_parser, package_uri
 

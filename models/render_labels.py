@@ -24,6 +24,7 @@ import numpy as np
 from pydrake.geometry import PerceptionProperties, RenderLabel, Role, RoleAssign, SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
+
 from shelfpick.models.catalog import BACKGROUND_LABEL, NUM_CLASSES
 
 ROBOT_RENDER_LABEL = RenderLabel(100)

@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
+
 from shelfpick.models.catalog import item_by_name
 from shelfpick.models.items import ITEM_BODY_NAME, add_item, item_half_extents_m
 from shelfpick.models.shelf import BinBox, bin_inner_box_W

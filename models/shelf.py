@@ -32,6 +32,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
+
 from shelfpick.models.parsing import make_parser, package_uri
 
 SHELF_URL = package_uri("shelf/shelf.sdf")

@@ -8,6 +8,7 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.multibody.tree import PrismaticJoint, RevoluteJoint
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
+
 from shelfpick.models.humanoid import (
     BASE_JOINTS,
     CAMERA_FRAME,

@@ -9,6 +9,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
+
 from shelfpick.models.catalog import item_by_name, item_names
 from shelfpick.models.items import (
     ITEM_BODY_NAME,

@@ -18,6 +18,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
+
 from shelfpick.models.catalog import item_by_name
 from shelfpick.models.items import ITEM_BODY_NAME, add_item, item_half_extents_m
 from shelfpick.models.render_labels import (

@@ -18,6 +18,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
+
 from shelfpick.models.shelf import (
     BIN_NAMES,
     CHECKERBOARD,
