@@ -1,0 +1,372 @@
+"""Fuses one RGB-D frame's class probabilities into a label occupancy map.
+
+The rule is the paper's, per voxel and label: ``l_t = l_{t-1} + logit(p_t)`` from the prior 0,
+clamped to ``[logit(p_min), logit(p_max)]``.
+
+Hits. Each valid depth pixel becomes a point; points outside the clip box are dropped. A voxel
+holding points is updated once per frame with the mean probability vector of its points
+(one-vs-rest: for label k, "occupied by k" with probability ``p_k``; a target-only map uses the
+target's probability alone). The per-voxel mean sorts the points' voxel keys once and sums the
+probability rows of each run, with a sparse (voxels x pixels) matrix product for many labels.
+
+Misses (free-space carving). Projective rather than ray traversal: every voxel center of the clip
+box is projected into the depth image; the voxel is free when its depth along its pixel's ray is
+smaller than the pixel's measured depth minus ``carve_margin_voxels`` voxels, and then every label
+gets ``logit(p_miss)``, except in voxels that hold a return in this frame (occupied wins, as in
+OctoMap). Pixels without a return carve nothing. The pass costs O(voxels in the clip box) per frame
+whatever the image size, against O(pixels x ray length) for a traversal; measured in
+``bench/map_benchmark.py`` (324k voxels at 5 mm take a few ms). Voxels behind the return are
+counted as blocked, and, when their center is behind the return by at most
+``shadow_thickness_m``, as shadowed by the return pixel's most probable label: the evidence
+:mod:`shelfpick.perception.solid_completion` completes interiors from.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import numpy as np
+import scipy.sparse
+
+from shelfpick.perception.camera_model import (
+    CameraIntrinsics,
+    as_pose_matrix,
+    check_depth_image,
+    check_probability_image,
+    invert_pose,
+    valid_depth_mask,
+)
+from shelfpick.perception.label_map import COUNT_MAX, LabelOccupancyMap
+
+# Keeps logit finite for one-hot probabilities; far outside any clamp range in use.
+_PROBABILITY_EPSILON = 1e-6
+
+
+@dataclasses.dataclass
+class FrameUpdate:
+    """What one frame changed in the map.
+
+    Attributes:
+        points_in_box: Returns that fell inside the clip box.
+        voxels_hit: Voxels updated with a hit.
+        voxels_carved: Voxels updated with a miss.
+        voxels_shadowed: (voxel, label) shadow counts incremented.
+    """
+
+    points_in_box: int = 0
+    voxels_hit: int = 0
+    voxels_carved: int = 0
+    voxels_shadowed: int = 0
+
+
+def integrate_frame(
+    label_map: LabelOccupancyMap,
+    depth: np.ndarray,
+    probabilities: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    X_WC,
+) -> FrameUpdate:
+    """Fuses one frame into ``label_map`` in place (hits, then carving and shadows per config).
+
+    Args:
+        label_map: The map to update.
+        depth: (H, W) float32 z-depth in meters; NaN, inf, 0 and out-of-range values
+            (``config.min_depth_m``, ``config.max_depth_m``) are no return.
+        probabilities: (H, W, N) float32 softmax output for the same pixels, N =
+            ``config.num_labels``.
+        intrinsics: The depth camera's intrinsics (H, W must match both images).
+        X_WC: The camera pose in world, RigidTransform or 4x4.
+
+    Returns:
+        A :class:`FrameUpdate` with the frame's counts.
+
+    Raises:
+        ValueError: On images of the wrong shape or size, or a pose that is not a finite rigid
+            transform.
+    """
+    config = label_map.config
+    depth = check_depth_image(depth, intrinsics)
+    probabilities = check_probability_image(probabilities, intrinsics, config.num_labels)
+    X_WC = as_pose_matrix(X_WC, "X_WC")
+    grid = label_map.grid
+    X_BoxC = invert_pose(grid.X_WBox) @ X_WC
+
+    valid = valid_depth_mask(depth, config.min_depth_m, config.max_depth_m)
+    depth_flat = np.where(valid, depth, np.float32(np.nan)).reshape(-1)
+    probability_rows = probabilities.reshape(-1, config.num_labels)
+
+    pixel_indices, voxel_keys = _pixels_to_voxels(label_map, depth_flat, intrinsics, X_BoxC)
+    hit_voxels = _integrate_hits(label_map, voxel_keys, pixel_indices, probability_rows)
+    update = FrameUpdate(points_in_box=int(voxel_keys.size), voxels_hit=int(hit_voxels.size))
+    if config.carve_free_space or config.track_shadows:
+        update.voxels_carved, update.voxels_shadowed = _integrate_projective(
+            label_map, depth_flat, probability_rows, intrinsics, X_BoxC, hit_voxels
+        )
+    label_map.frames_integrated += 1
+    return update
+
+
+def integrate_points(
+    label_map: LabelOccupancyMap, points_W: np.ndarray, point_probabilities: np.ndarray
+) -> FrameUpdate:
+    """Fuses one frame of already registered points as hits only (no carving, no shadows).
+
+    Args:
+        label_map: The map to update in place.
+        points_W: (P, 3) positions in world; non-finite points and points outside the clip box
+            are ignored.
+        point_probabilities: (P, N) probability vector of each point, N = ``config.num_labels``.
+
+    Returns:
+        A :class:`FrameUpdate`.
+    """
+    config = label_map.config
+    points_W = np.asarray(points_W)
+    point_probabilities = np.asarray(point_probabilities)
+    if points_W.ndim != 2 or points_W.shape[1] != 3:
+        raise ValueError(f"points_W must be (P, 3), got shape {points_W.shape}")
+    if point_probabilities.shape != (points_W.shape[0], config.num_labels):
+        raise ValueError(
+            f"point_probabilities must be ({points_W.shape[0]}, {config.num_labels}), got shape "
+            f"{point_probabilities.shape}"
+        )
+    voxel_keys, inside = label_map.grid.points_to_voxels(points_W)
+    rows = np.asarray(point_probabilities, dtype=np.float32)
+    hit_voxels = _integrate_hits(
+        label_map, voxel_keys, np.flatnonzero(inside), rows
+    )
+    label_map.frames_integrated += 1
+    return FrameUpdate(points_in_box=int(voxel_keys.size), voxels_hit=int(hit_voxels.size))
+
+
+def _pixels_to_voxels(
+    label_map: LabelOccupancyMap,
+    depth_flat: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    X_BoxC: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Flat pixel indices of the returns inside the clip box and their int32/int64 voxel keys."""
+    grid = label_map.grid
+    voxel_size_m = grid.voxel_size_m
+    # Voxel coordinates straight from pixel rays ((u - cx) / fx, (v - cy) / fy, 1) in C:
+    # q = (R_BoxC (depth ray) + p_BoxC + size / 2) / voxel, one row per box axis. The ray term
+    # is a column term plus a row term, so each row costs one broadcast addition, a product
+    # and a sum (a (3, 3) @ (3, H W) matmul is several times slower in numpy).
+    A = X_BoxC[:3, :3] / voxel_size_m
+    b = (X_BoxC[:3, 3] + 0.5 * grid.size_m) / voxel_size_m
+    ray_x = (np.arange(intrinsics.width) - intrinsics.cx) / intrinsics.fx
+    ray_y = (np.arange(intrinsics.height) - intrinsics.cy) / intrinsics.fy
+    limits = grid.size_m / voxel_size_m
+    depth_image = depth_flat.reshape(intrinsics.height, intrinsics.width)
+    scaled = np.empty((3, intrinsics.height, intrinsics.width), dtype=np.float32)
+    inside = np.empty(depth_image.shape, dtype=bool)
+    in_range = np.empty(depth_image.shape, dtype=bool)
+    for axis in range(3):
+        row = scaled[axis]
+        np.add(
+            (A[axis, 1] * ray_y + A[axis, 2]).astype(np.float32)[:, np.newaxis],
+            (A[axis, 0] * ray_x).astype(np.float32)[np.newaxis, :],
+            out=row,
+        )
+        row *= depth_image
+        row += np.float32(b[axis])
+        with np.errstate(invalid="ignore"):
+            # NaN depth (no return) fails both comparisons.
+            np.greater_equal(row, 0, out=in_range if axis else inside)
+            if axis:
+                inside &= in_range
+            np.less(row, np.float32(limits[axis]), out=in_range)
+        inside &= in_range
+    scaled = scaled.reshape(3, -1)
+    inside = inside.reshape(-1)
+    pixel_indices = np.flatnonzero(inside)
+    key_type = np.int32 if grid.num_voxels < 2**31 else np.int64
+    keys = np.zeros(pixel_indices.size, dtype=key_type)
+    for axis, n in enumerate(grid.shape):
+        index = scaled[axis].take(pixel_indices).astype(key_type)
+        # Float rounding may put a point of the last layer at exactly n.
+        np.minimum(index, n - 1, out=index)
+        keys *= key_type(n)
+        keys += index
+    return pixel_indices, keys
+
+
+def _integrate_hits(
+    label_map: LabelOccupancyMap,
+    voxel_keys: np.ndarray,
+    row_indices: np.ndarray,
+    probability_rows: np.ndarray,
+) -> np.ndarray:
+    """Adds logit(mean probability) to each voxel with points; returns the hit voxels' keys.
+
+    ``probability_rows[row_indices[i]]`` is the (N,) probability vector of point i; row_indices
+    ascend (pixel order), which keeps the gathers from the probability image sequential.
+    """
+    num_points = voxel_keys.size
+    if num_points == 0:
+        return np.zeros(0, dtype=np.int64)
+    # Sort (voxel key, payload) pairs packed in one int64, the key in the high 32 bits: a single
+    # SIMD value sort, several times faster than an argsort followed by gathers, and
+    # deterministic. The payload is the target's probability itself (its float32 bits) for a
+    # target-only map, else the point's index. The halves are written as int32 words in place.
+    if label_map.grid.num_voxels > 2**31 or num_points > 2**31:  # pragma: no cover
+        raise ValueError(f"grid of {label_map.grid.num_voxels} voxels is too large to integrate")
+    target_only = label_map.is_target_only
+    packed = np.empty(num_points, dtype=np.int64)
+    words = packed.view(np.int32).reshape(num_points, 2)
+    low, high = (0, 1) if sys.byteorder == "little" else (1, 0)
+    words[:, high] = voxel_keys
+    if target_only:
+        words[:, low] = probability_rows[row_indices, label_map.labels[0]].view(np.int32)
+    else:
+        words[:, low] = np.arange(num_points, dtype=np.int32)
+    packed.sort()
+    sorted_keys = words[:, high].astype(np.int64)
+    if target_only:
+        sorted_probability = words[:, low].view(np.float32)
+    else:
+        sorted_points = words[:, low]
+    is_start = np.empty(num_points, dtype=bool)
+    is_start[0] = True
+    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=is_start[1:])
+    starts = np.flatnonzero(is_start)
+    counts = np.diff(np.append(starts, num_points)).astype(np.float32)
+    hit_voxels = sorted_keys[starts]
+
+    if target_only:
+        mean = np.add.reduceat(sorted_probability, starts)
+        mean /= counts
+        mean = mean[:, np.newaxis]
+    else:
+        # Row r of this (voxels x rows) matrix selects the points of voxel r: one product sums all
+        # labels of all voxels without a Python loop or a gather of the (points x N) rows.
+        index_type = np.int32 if probability_rows.shape[0] < 2**31 else np.int64
+        selector = scipy.sparse.csr_array(
+            (
+                np.ones(num_points, dtype=np.float32),
+                row_indices.take(sorted_points).astype(index_type),
+                np.append(starts, num_points).astype(index_type),
+            ),
+            shape=(hit_voxels.size, probability_rows.shape[0]),
+        )
+        mean = selector @ probability_rows
+        mean /= counts[:, np.newaxis]
+    np.clip(mean, _PROBABILITY_EPSILON, 1.0 - _PROBABILITY_EPSILON, out=mean)
+    delta = 1.0 - mean
+    np.divide(mean, delta, out=delta)
+    np.log(delta, out=delta)
+    label_map.add_hit_log_odds(hit_voxels, delta.astype(np.float32, copy=False))
+    _increment(label_map.hit_count, hit_voxels)
+    return hit_voxels
+
+
+def _integrate_projective(
+    label_map: LabelOccupancyMap,
+    depth_flat: np.ndarray,
+    probability_rows: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    X_BoxC: np.ndarray,
+    hit_voxels: np.ndarray,
+) -> tuple[int, int]:
+    """Carves free voxels and counts blocked/shadowed ones; returns (carved, shadowed) counts.
+
+    Works on whole-grid arrays and masks rather than index lists: nearly every voxel of the
+    clip box is in view, and a masked pass is cheaper than a gather and a scatter.
+    """
+    config = label_map.config
+    grid = label_map.grid
+    x, y, z = _voxel_centers_C(grid, invert_pose(X_BoxC))
+    width, height = intrinsics.width, intrinsics.height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inverse_z = np.float32(1.0) / z
+        # Nearest pixel: int(u + 1.5) - 1 is floor(u + 0.5) for u >= -1.5 and < 0 below.
+        u = x * inverse_z
+        u *= np.float32(intrinsics.fx)
+        u += np.float32(intrinsics.cx + 1.5)
+        v = y * inverse_z
+        v *= np.float32(intrinsics.fy)
+        v += np.float32(intrinsics.cy + 1.5)
+        column = u.astype(np.int32)
+        row = v.astype(np.int32)
+    column -= 1
+    row -= 1
+    in_view = column.view(np.uint32) < width
+    in_view &= row.view(np.uint32) < height
+    in_view &= z > np.float32(1e-6)
+    pixels = row
+    pixels *= np.int32(width)
+    pixels += column
+    pixels[~in_view] = 0
+    measured_depth = depth_flat.take(pixels)
+    # NaN (no return, or out of view) compares False both ways: neither free nor blocked.
+    measured_depth[~in_view] = np.nan
+    margin_m = np.float32(config.carve_margin_voxels * grid.voxel_size_m)
+    with np.errstate(invalid="ignore"):
+        surface_depth = measured_depth - margin_m
+        free = z < surface_depth
+        blocked = z >= surface_depth
+
+    num_carved = 0
+    if config.carve_free_space:
+        # Occupied wins: a voxel holding a return in this frame is not carved.
+        free[hit_voxels] = False
+        label_map.add_miss(free)
+        _increment_where(label_map.miss_count, free)
+        num_carved = int(np.count_nonzero(free))
+
+    _increment_where(label_map.blocked_count, blocked)
+
+    num_shadowed = 0
+    if config.track_shadows:
+        with np.errstate(invalid="ignore"):
+            # From the return on: a surface voxel whose center is in front of the surface is
+            # blocked (within the carving margin) but not shadowed.
+            shadowed = z >= measured_depth
+            measured_depth += np.float32(config.shadow_thickness_m)
+            shadowed &= z <= measured_depth
+        shadow_voxels = np.flatnonzero(shadowed)
+        pixel_labels = np.argmax(probability_rows[pixels[shadow_voxels]], axis=1)
+        if label_map.is_target_only:
+            flat = shadow_voxels[pixel_labels == label_map.labels[0]]
+        else:
+            flat = shadow_voxels * label_map.num_channels + pixel_labels
+        _increment(label_map.shadow_count.reshape(-1), flat)
+        num_shadowed = int(flat.size)
+    return num_carved, num_shadowed
+
+
+def _voxel_centers_C(grid, X_CBox: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(V,) float32 x, y, z of every voxel center in the camera frame.
+
+    The centers form a lattice, so each coordinate is a sum of three per-axis terms: two
+    broadcast additions instead of a (3, 3) @ (3, V) product.
+    """
+    R = X_CBox[:3, :3]
+    corner_C = X_CBox[:3, 3] + R @ (-0.5 * grid.size_m + 0.5 * grid.voxel_size_m)
+    steps = [np.arange(n, dtype=np.float64) * grid.voxel_size_m for n in grid.shape]
+    coordinates = []
+    for axis in range(3):
+        along_x = (corner_C[axis] + R[axis, 0] * steps[0]).astype(np.float32)
+        along_y = (R[axis, 1] * steps[1]).astype(np.float32)
+        along_z = (R[axis, 2] * steps[2]).astype(np.float32)
+        coordinate = np.empty(grid.shape, dtype=np.float32)
+        np.add(
+            along_x[:, np.newaxis, np.newaxis], along_y[np.newaxis, :, np.newaxis], out=coordinate
+        )
+        coordinate += along_z[np.newaxis, np.newaxis, :]
+        coordinates.append(coordinate.reshape(-1))
+    return coordinates[0], coordinates[1], coordinates[2]
+
+
+def _increment_where(counts: np.ndarray, mask: np.ndarray) -> None:
+    """Saturating ``counts[mask] += 1`` over a whole-grid boolean mask."""
+    np.add(counts, 1, out=counts, where=mask & (counts < COUNT_MAX))
+
+
+def _increment(counts: np.ndarray, indices: np.ndarray) -> None:
+    """Saturating ``counts[indices] += 1`` for unique indices."""
+    if indices.size == 0:
+        return
+    values = counts[indices]
+    counts[indices] = values + (values < COUNT_MAX)

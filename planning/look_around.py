@@ -1,0 +1,274 @@
+"""The look-around: the viewpoints from which the humanoid looks into the target bin.
+
+Wada et al. 2016 look into a bin from 12 viewpoints: standing at a fixed offset from the shelf,
+the robot lowers its legs by 150, 100, 50 and 0 mm and, at each height, pitches its head to 3
+angles 15 deg apart, the head yawed toward the bin. Here each height's middle pitch aims the
+camera's optical axis at the center of the bin's free inside (from the *estimated* shelf pose, so
+the plan never reads the true one), and the other pitches are offsets about it.
+
+A viewpoint is three joint targets, ``squat`` (m, 0 = standing tall, negative = lowered),
+``head_pan`` and ``head_tilt`` (rad, + tilt looks down); the rest of the posture (standing point,
+arms) is the caller's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+
+from shelfpick.models.humanoid import CAMERA_FRAME, HEAD_JOINTS, SQUAT_JOINT, SQUAT_RANGE_M
+from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
+
+_AIM_ITERATIONS = 12
+_AIM_TOLERANCE_RAD = 1e-9
+
+
+@dataclasses.dataclass
+class LookAroundConfig:
+    """Where the look-around looks from (the paper's 12 views by default).
+
+    Loadable with ``pydrake.common.yaml.yaml_load_typed``; the field names match the scenario's
+    ``look_around`` section so :meth:`from_spec` can copy it.
+
+    Attributes:
+        standing_heights_lowered_m: How far the legs are lowered at each standing height (m,
+            >= 0, at most 0.20), in the order visited.
+        head_pitch_offsets_deg: Head pitch offsets (deg, + looks down) about the pitch that aims
+            the camera at the bin's center, in the order visited at each height.
+        head_yaw_toward_bin: Pan the head so the bin's center is on the image's vertical center
+            line; when False the pan stays at 0.
+    """
+
+    standing_heights_lowered_m: list[float] = dataclasses.field(
+        default_factory=lambda: [0.15, 0.10, 0.05, 0.0]
+    )
+    head_pitch_offsets_deg: list[float] = dataclasses.field(
+        default_factory=lambda: [-15.0, 0.0, 15.0]
+    )
+    head_yaw_toward_bin: bool = True
+
+    def validate(self) -> None:
+        """Raises ValueError naming the first bad field and value."""
+        lowest_m = -SQUAT_RANGE_M[0]
+        if not self.standing_heights_lowered_m:
+            raise ValueError("LookAroundConfig.standing_heights_lowered_m must not be empty")
+        for value in self.standing_heights_lowered_m:
+            if not (np.isfinite(value) and 0.0 <= value <= lowest_m + 1e-12):
+                raise ValueError(
+                    f"LookAroundConfig.standing_heights_lowered_m has {value}: each must be in "
+                    f"[0, {lowest_m}] m"
+                )
+        if not self.head_pitch_offsets_deg:
+            raise ValueError("LookAroundConfig.head_pitch_offsets_deg must not be empty")
+        for value in self.head_pitch_offsets_deg:
+            if not (np.isfinite(value) and abs(value) <= 60.0):
+                raise ValueError(
+                    f"LookAroundConfig.head_pitch_offsets_deg has {value}: each must be finite "
+                    "and within +-60 deg"
+                )
+
+    @staticmethod
+    def from_spec(spec) -> LookAroundConfig:
+        """Copies the matching fields of a scenario's ``LookAroundSpec`` (or any look-alike)."""
+        return LookAroundConfig(
+            standing_heights_lowered_m=[float(v) for v in spec.standing_heights_lowered_m],
+            head_pitch_offsets_deg=[float(v) for v in spec.head_pitch_offsets_deg],
+            head_yaw_toward_bin=bool(spec.head_yaw_toward_bin),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Viewpoint:
+    """One look-around view: joint targets and where they came from.
+
+    Attributes:
+        squat_m: The ``squat`` joint target (m; ``-lowered_m``).
+        head_pan_rad: The ``head_pan`` target (+ looks left).
+        head_tilt_rad: The ``head_tilt`` target (+ looks down).
+        lowered_m: How far the legs are lowered.
+        pitch_offset_deg: This view's pitch offset about the aiming pitch.
+        clamped: True when a target hit a joint limit (the view then misses its aim).
+    """
+
+    squat_m: float
+    head_pan_rad: float
+    head_tilt_rad: float
+    lowered_m: float
+    pitch_offset_deg: float
+    clamped: bool = False
+
+    def joint_values(self) -> dict[str, float]:
+        """Joint name -> target, for ``positions_from_joint_values``."""
+        return {
+            SQUAT_JOINT: self.squat_m,
+            HEAD_JOINTS[0]: self.head_pan_rad,
+            HEAD_JOINTS[1]: self.head_tilt_rad,
+        }
+
+
+def bin_aim_point_W(X_WShelf: RigidTransform, bin_name: str) -> np.ndarray:
+    """The point the look-around aims at: the center of the bin's free inside, in world."""
+    if bin_name not in BIN_NAMES:
+        raise ValueError(f"bin_name {bin_name!r} is not one of {', '.join(BIN_NAMES)}")
+    return bin_inner_box_W(bin_name, X_WShelf).X_ShelfBin.translation().copy()
+
+
+def look_around_viewpoints(
+    plant: MultibodyPlant,
+    humanoid: ModelInstanceIndex,
+    q_standing: np.ndarray,
+    X_WShelf: RigidTransform,
+    bin_name: str,
+    config: LookAroundConfig | None = None,
+) -> list[Viewpoint]:
+    """Returns the look-around viewpoints into ``bin_name``, heights outer, pitches inner.
+
+    Args:
+        plant: A finalized plant holding the humanoid (used on a scratch context).
+        humanoid: The humanoid's model instance.
+        q_standing: The humanoid's positions at its standing point (base joints, arms); the
+            squat and head joints are overwritten per view.
+        X_WShelf: The shelf pose estimate (e.g. the ShelfLocalizer's), never the true pose.
+        bin_name: ``bin_A`` .. ``bin_L``.
+        config: The viewpoints' settings (the paper's 12 by default).
+
+    Raises:
+        ValueError: on a bad bin name, config or ``q_standing`` size.
+    """
+    config = config if config is not None else LookAroundConfig()
+    config.validate()
+    return _viewpoints_at(plant, humanoid, q_standing, bin_aim_point_W(X_WShelf, bin_name), config)
+
+
+def _viewpoints_at(
+    plant: MultibodyPlant,
+    humanoid: ModelInstanceIndex,
+    q_standing: np.ndarray,
+    p_WAim: np.ndarray,
+    config: LookAroundConfig,
+) -> list[Viewpoint]:
+    q_standing = np.asarray(q_standing, dtype=float)
+    if q_standing.shape != (plant.num_positions(humanoid),):
+        raise ValueError(
+            f"q_standing must have shape ({plant.num_positions(humanoid)},), got "
+            f"{q_standing.shape}"
+        )
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, humanoid, q_standing)
+    squat = plant.GetJointByName(SQUAT_JOINT, humanoid)
+    pan = plant.GetJointByName(HEAD_JOINTS[0], humanoid)
+    tilt = plant.GetJointByName(HEAD_JOINTS[1], humanoid)
+    camera_frame = plant.GetFrameByName(CAMERA_FRAME, humanoid)
+
+    viewpoints = []
+    for lowered_m in config.standing_heights_lowered_m:
+        squat.set_translation(context, -float(lowered_m))
+        pan.set_angle(context, 0.0)
+        tilt.set_angle(context, 0.0)
+        clamped = _aim(context, camera_frame, pan, tilt, p_WAim, config.head_yaw_toward_bin)
+        aim_tilt = tilt.get_angle(context)
+        for offset_deg in config.head_pitch_offsets_deg:
+            tilt_rad, tilt_clamped = _clamp(tilt, aim_tilt + np.deg2rad(offset_deg))
+            viewpoints.append(
+                Viewpoint(
+                    squat_m=-float(lowered_m),
+                    head_pan_rad=float(pan.get_angle(context)),
+                    head_tilt_rad=tilt_rad,
+                    lowered_m=float(lowered_m),
+                    pitch_offset_deg=float(offset_deg),
+                    clamped=clamped or tilt_clamped,
+                )
+            )
+    return viewpoints
+
+
+def _aim(context, camera_frame, pan, tilt, p_WAim: np.ndarray, use_pan: bool) -> bool:
+    """Pans/tilts so the optical axis passes through ``p_WAim``; returns whether it clamped.
+
+    The pan and tilt axes sit a few centimeters from the camera, so each fixed-point step on the
+    camera's bearing to the point removes nearly all of the remaining angle.
+    """
+    clamped = False
+    for _ in range(_AIM_ITERATIONS):
+        X_WC = camera_frame.CalcPoseInWorld(context)
+        p_CAim = X_WC.inverse() @ p_WAim
+        # Camera +z forward, +x right, +y down: + pan turns the gaze toward image -x, + tilt
+        # toward image +y.
+        pan_step = -np.arctan2(p_CAim[0], p_CAim[2]) if use_pan else 0.0
+        tilt_step = np.arctan2(p_CAim[1], p_CAim[2])
+        pan_rad, pan_clamped = _clamp(pan, pan.get_angle(context) + pan_step)
+        tilt_rad, tilt_clamped = _clamp(tilt, tilt.get_angle(context) + tilt_step)
+        pan.set_angle(context, pan_rad)
+        tilt.set_angle(context, tilt_rad)
+        clamped = pan_clamped or tilt_clamped
+        if abs(pan_step) < _AIM_TOLERANCE_RAD and abs(tilt_step) < _AIM_TOLERANCE_RAD:
+            break
+    return clamped
+
+
+def _clamp(joint, value: float) -> tuple[float, bool]:
+    lower = joint.position_lower_limits()[0]
+    upper = joint.position_upper_limits()[0]
+    clamped_value = float(np.clip(value, lower, upper))
+    return clamped_value, clamped_value != float(value)
+
+
+@dataclasses.dataclass
+class LocalizationViewsConfig:
+    """Views that put the shelf's checkerboard in the middle of the image (to localize first).
+
+    Attributes:
+        standing_heights_lowered_m: Leg lowering at each height (m, in [0, 0.20]).
+        head_pitch_offsets_deg: Pitch offsets (deg, + looks down) about the pitch that centers
+            the board. The board sits low on the shelf's base, so the head looks steeply down and
+            the robot's own chest then hides the bottom of the image; negative offsets (looking
+            less steeply, the board lower in the image) pull the chest out of the frame. The
+            defaults were checked by rendering: all 12 views from the default standing point see
+            the whole board.
+    """
+
+    standing_heights_lowered_m: list[float] = dataclasses.field(
+        default_factory=lambda: [0.20, 0.15, 0.10, 0.05]
+    )
+    head_pitch_offsets_deg: list[float] = dataclasses.field(
+        default_factory=lambda: [-12.0, -9.0, -6.0]
+    )
+
+
+def checkerboard_aim_point_W(X_WShelf: RigidTransform) -> np.ndarray:
+    """The center of the checkerboard's inner-corner grid, in world."""
+    from shelfpick.models.shelf import checkerboard_corners_Shelf
+
+    return X_WShelf @ checkerboard_corners_Shelf().mean(axis=0)
+
+
+def localization_viewpoints(
+    plant: MultibodyPlant,
+    humanoid: ModelInstanceIndex,
+    q_standing: np.ndarray,
+    X_WShelf_prior: RigidTransform,
+    config: LocalizationViewsConfig | None = None,
+) -> list[Viewpoint]:
+    """Returns views aimed at the checkerboard, heights outer, pitches inner.
+
+    Args:
+        plant: A finalized plant holding the humanoid.
+        humanoid: The humanoid's model instance.
+        q_standing: The humanoid's positions at its standing point.
+        X_WShelf_prior: Where the shelf is believed to be before localizing (a nominal layout);
+            the board only needs to land inside the image, so centimeters of error are fine.
+        config: Heights and pitch offsets.
+    """
+    config = config if config is not None else LocalizationViewsConfig()
+    look = LookAroundConfig(
+        standing_heights_lowered_m=list(config.standing_heights_lowered_m),
+        head_pitch_offsets_deg=list(config.head_pitch_offsets_deg),
+        head_yaw_toward_bin=True,
+    )
+    look.validate()
+    return _viewpoints_at(plant, humanoid, q_standing, checkerboard_aim_point_W(X_WShelf_prior),
+                          look)

@@ -1,0 +1,156 @@
+"""FcnSegmenter: per-pixel class probabilities of the color image, as a Drake System.
+
+A thin adapter over :class:`shelfpick.perception.segmenter.Segmenter` (or any object with a
+``predict(rgb (H, W, 3) uint8) -> (H, W, N) float32`` method).
+
+Ports:
+
+* input ``color_image`` (ImageRgba8U);
+* outputs ``probabilities`` ((H, W, N) float32 numpy array, rows sum to 1; abstract) and
+  ``label_image`` (ImageLabel16I, the argmax).
+
+The network runs in one cache entry whose only prerequisite is the input port: both outputs
+share it, Drake recomputes it only when the color image changes, and nothing runs unless an
+output is evaluated (e.g. only when the map fusion fuses a frame).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.value import AbstractValue, Value
+from pydrake.systems.framework import Context, LeafSystem, ValueProducer
+from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
+
+from shelfpick.models.catalog import NUM_CLASSES
+
+
+class FcnSegmenter(LeafSystem):
+    """Segments each color frame with an FCN.
+
+    Args:
+        predictor: An object with ``predict(rgb) -> (H, W, N)``; None builds a
+            ``Segmenter(checkpoint_path, num_threads)``.
+        checkpoint_path: The checkpoint for the default ``Segmenter`` (None: the shipped one).
+        num_threads: torch threads for the default ``Segmenter``.
+        num_classes: N, checked against every prediction.
+
+    Raises:
+        ValueError: when ``predictor`` has no ``predict`` method or ``num_classes`` < 1.
+    """
+
+    def __init__(
+        self,
+        predictor=None,
+        checkpoint_path: str | Path | None = None,
+        num_threads: int = 2,
+        num_classes: int = NUM_CLASSES,
+    ):
+        super().__init__()
+        if int(num_classes) != num_classes or num_classes < 1:
+            raise ValueError(f"num_classes must be a positive integer, got {num_classes}")
+        if predictor is None:
+            from shelfpick.perception.segmenter import Segmenter
+
+            predictor = Segmenter(checkpoint_path, num_threads=num_threads,
+                                  expected_num_classes=int(num_classes))
+        if not callable(getattr(predictor, "predict", None)):
+            raise ValueError(f"predictor {predictor!r} has no predict(rgb) method")
+        self._predictor = predictor
+        self._num_classes = int(num_classes)
+        self._color_port = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U())
+        )
+        self._probabilities_cache = self.DeclareCacheEntry(
+            "probabilities",
+            ValueProducer(
+                allocate=lambda: Value[object](np.zeros((0, 0, self._num_classes), np.float32)),
+                calc=self._calc_probabilities_cache,
+            ),
+            {self._color_port.ticket()},
+        )
+        self.DeclareAbstractOutputPort(
+            "probabilities",
+            lambda: Value[object](np.zeros((0, 0, self._num_classes), np.float32)),
+            self._calc_probabilities,
+            prerequisites_of_calc={self._probabilities_cache.ticket()},
+        )
+        self.DeclareAbstractOutputPort(
+            "label_image",
+            lambda: AbstractValue.Make(ImageLabel16I()),
+            self._calc_label_image,
+            prerequisites_of_calc={self._probabilities_cache.ticket()},
+        )
+        self.predictions = 0
+        """How many times the network ran (for tests and benchmarks; not state)."""
+
+    @property
+    def predictor(self):
+        return self._predictor
+
+    def _calc_probabilities_cache(self, context: Context, value) -> None:
+        color = self._color_port.Eval(context)
+        if color.width() == 0 or color.height() == 0:
+            raise ValueError(
+                f"FcnSegmenter got an empty color_image ({color.width()}x{color.height()})"
+            )
+        probabilities = np.asarray(self._predictor.predict(color.data[:, :, :3]))
+        expected = (color.height(), color.width(), self._num_classes)
+        if probabilities.shape != expected:
+            raise ValueError(
+                f"predictor returned probabilities of shape {probabilities.shape}, expected "
+                f"{expected}"
+            )
+        self.predictions += 1
+        value.set_value(np.ascontiguousarray(probabilities, dtype=np.float32))
+
+    def _calc_probabilities(self, context: Context, output) -> None:
+        output.set_value(self._probabilities_cache.Eval(context))
+
+    def _calc_label_image(self, context: Context, output) -> None:
+        probabilities = self._probabilities_cache.Eval(context)
+        height, width = probabilities.shape[:2]
+        image = ImageLabel16I(width, height)
+        image.mutable_data[:, :, 0] = np.argmax(probabilities, axis=2).astype(np.int16)
+        output.set_value(image)
+
+
+class LabelImageProbabilities(LeafSystem):
+    """A stand-in segmenter for measurement: probabilities from a ground-truth label image.
+
+    Each pixel's true label gets ``true_label_probability`` and the other classes share the
+    rest (``label_image_to_probabilities``). Reads the renderer's labels, so only measurement
+    code (ablations of the map fusion that must not depend on the network) may use it.
+
+    Ports: input ``label_image`` (ImageLabel16I of catalog ids 0..N-1); output
+    ``probabilities`` ((H, W, N) float32), cached on the input.
+    """
+
+    def __init__(self, num_classes: int = NUM_CLASSES, true_label_probability: float = 0.9):
+        super().__init__()
+        from shelfpick.perception.camera_model import label_image_to_probabilities
+
+        self._to_probabilities = label_image_to_probabilities
+        self._num_classes = int(num_classes)
+        self._true_label_probability = float(true_label_probability)
+        if not 1.0 / num_classes <= true_label_probability <= 1.0:
+            raise ValueError(
+                f"true_label_probability must be in [1/num_classes, 1], got "
+                f"{true_label_probability}"
+            )
+        self._label_port = self.DeclareAbstractInputPort(
+            "label_image", AbstractValue.Make(ImageLabel16I())
+        )
+        self.DeclareAbstractOutputPort(
+            "probabilities",
+            lambda: Value[object](np.zeros((0, 0, self._num_classes), np.float32)),
+            self._calc_probabilities,
+            prerequisites_of_calc={self._label_port.ticket()},
+        )
+
+    def _calc_probabilities(self, context: Context, output) -> None:
+        labels = np.asarray(self._label_port.Eval(context).data)[:, :, 0]
+        output.set_value(
+            self._to_probabilities(labels, self._num_classes, self._true_label_probability)
+        )
