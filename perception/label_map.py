@@ -15,9 +15,15 @@ when the size is not a multiple of the voxel size; points outside the box are st
 Flat voxel indices are C-order over ``(nx, ny, nz)``.
 
 Storage is dense, proportional to the clip box: (V, C) float32 log-odds with C = 40 (all labels)
-or 1 (target only), a (V,) float32 miss shift, plus uint16 bookkeeping counters. Arrays are
-allocated with ``np.zeros``, whose pages the OS maps lazily, so the resident memory of a large
-grid (1 mm) grows with what the sensor touched, not with the grid.
+or 1 (target only), a (V,) float32 miss shift, plus uint16 bookkeeping counters: 250 bytes per
+voxel with 40 labels (81 MB for the 0.45 x 0.30 x 0.30 m bin at 5 mm, 10 MB at 10 mm), 16 bytes
+with one (648 MB allocated at 1 mm). Arrays are allocated with ``np.zeros``, whose pages the OS
+maps lazily, so the resident memory grows with what the sensor touched: a 1 mm target-only map
+of that bin added 242 MB of resident memory over 12 frames (the bin floor touches every page of
+the log-odds and hit counts; the miss shift is never written without carving). Float16 or int8
+log-odds were not taken: at 3.5 float16 rounds by 2e-3 per update, so the rule would drift, and
+the measured time goes to sorting points, not to memory. Sparse blocks were not tried. 40 labels
+at 1 mm (6.5 GB) is not a configuration to use.
 
 Occupancy. A voxel is occupied by label k when its log-odds for k is the largest of its labels and
 is > 0. A voxel occupied by no label gets :data:`NO_LABEL` (-1) from :meth:`label_grid` (0 is the
@@ -40,6 +46,8 @@ NO_LABEL = -1
 MIN_VOXEL_SIZE_M = 0.001
 MAX_VOXEL_SIZE_M = 0.01
 COUNT_MAX = np.iinfo(np.uint16).max
+MAX_MAP_BYTES = 4 * 2**30
+"""Largest map allocation accepted (40 labels at 1 mm over a bin would need 6.5 GB)."""
 _FILE_FORMAT_VERSION = 1
 
 
@@ -76,6 +84,8 @@ class LabelMapConfig:
         shadow_thickness_m: How far behind a labelled return a voxel still counts as shadowed:
             the largest depth of object the completion may fill along a view ray. Set it from
             the target's size when known (the catalog's dims); 0.10 m suits most APC items.
+        count_hits: Whether ``hit_count`` is kept. It costs one more random memory access per
+            hit voxel and frame, and neither the queries nor the solid completion need it.
     """
 
     voxel_size_m: float = 0.005
@@ -90,6 +100,7 @@ class LabelMapConfig:
     max_depth_m: float = 10.0
     track_shadows: bool = True
     shadow_thickness_m: float = 0.1
+    count_hits: bool = True
 
     def validate(self) -> None:
         """Raises ValueError naming the first bad field and its value."""
@@ -280,7 +291,7 @@ class LabelOccupancyMap:
     Attributes:
         config: The :class:`LabelMapConfig`.
         grid: The :class:`VoxelGrid`.
-        hit_count: (V,) uint16, frames in which the voxel held a return.
+        hit_count: (V,) uint16, frames in which the voxel held a return (``count_hits``).
         miss_count: (V,) uint16, frames in which the voxel was carved free.
         blocked_count: (V,) uint16, frames in which the voxel was in view with a return on its
             pixel at most ``carve_margin_voxels`` in front of it or behind it (its line of sight
@@ -300,7 +311,20 @@ class LabelOccupancyMap:
         self.config = config
         self.grid = VoxelGrid(X_WBox, size_m, config.voxel_size_m)
         num_voxels = self.grid.num_voxels
+        if num_voxels >= 2**31:
+            raise ValueError(
+                f"size_m {self.grid.size_m.tolist()} at voxel_size_m {config.voxel_size_m} makes "
+                f"{num_voxels} voxels; at most 2^31 - 1 are supported"
+            )
         num_channels = len(config.channel_labels)
+        bytes_per_voxel = 4 * num_channels + 4 + 3 * 2 + 2 * num_channels
+        if num_voxels * bytes_per_voxel > MAX_MAP_BYTES:
+            raise ValueError(
+                f"a map of {num_voxels} voxels (size_m {self.grid.size_m.tolist()}, voxel_size_m "
+                f"{config.voxel_size_m}) with {num_channels} label channels needs "
+                f"{num_voxels * bytes_per_voxel / 2**30:.1f} GiB, over the "
+                f"{MAX_MAP_BYTES / 2**30:.0f} GiB limit: use target_label or larger voxels"
+            )
         self._base_log_odds = np.zeros((num_voxels, num_channels), dtype=np.float32)
         self._miss_shift = np.zeros(num_voxels, dtype=np.float32)
         self._has_misses = False

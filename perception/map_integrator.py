@@ -14,11 +14,23 @@ box is projected into the depth image; the voxel is free when its depth along it
 smaller than the pixel's measured depth minus ``carve_margin_voxels`` voxels, and then every label
 gets ``logit(p_miss)``, except in voxels that hold a return in this frame (occupied wins, as in
 OctoMap). Pixels without a return carve nothing. The pass costs O(voxels in the clip box) per frame
-whatever the image size, against O(pixels x ray length) for a traversal; measured in
-``bench/map_benchmark.py`` (324k voxels at 5 mm take a few ms). Voxels behind the return are
-counted as blocked, and, when their center is behind the return by at most
-``shadow_thickness_m``, as shadowed by the return pixel's most probable label: the evidence
-:mod:`shelfpick.perception.solid_completion` completes interiors from.
+whatever the image size, against O(pixels x ray length) for a traversal. A miss moves one shift
+per voxel, not 40 log-odds (see :class:`~shelfpick.perception.label_map.LabelOccupancyMap`).
+Voxels behind the return are counted as blocked, and, when their center is behind the return by
+at most ``shadow_thickness_m``, as shadowed by the return pixel's most probable label: the
+evidence :mod:`shelfpick.perception.solid_completion` completes interiors from.
+
+Measured with ``bench/map_benchmark.py`` (one 640x480 frame, 307,200 points, into a 0.45 x 0.30
+x 0.30 m bin) on the 2-core development machine while a training job shared it (load 2.5 to 5),
+median ms per frame, ours vs OctoMap (``lazy_eval=False``) on the same points, over four runs:
+
+* 40 labels, 5 mm, carving: 43 to 69 ms vs ``insertPointCloud`` 0.9 to 1.3 s (16x to 24x).
+* 40 labels, 10 mm, carving: 23 to 41 ms vs 0.4 to 0.65 s (15x to 19x).
+* target only, 1 mm, no carving, log-odds only: 25 to 26 ms vs ``updateNodes`` 0.23 to 0.25 s
+  (9.0x to 9.7x); 15 ms on a frame already in cache. With hit counting 19 to 33 ms (8x to 10x).
+
+Carving by sampling every ray in numpy instead of the projective pass took 4.4 to 7.1 s (5 mm)
+and 2.1 to 3.4 s (10 mm) per frame for the free-space part alone.
 """
 
 from __future__ import annotations
@@ -184,11 +196,9 @@ def _pixels_to_voxels(
     key_type = np.int32 if grid.num_voxels < 2**31 else np.int64
     keys = np.zeros(pixel_indices.size, dtype=key_type)
     for axis, n in enumerate(grid.shape):
-        index = scaled[axis].take(pixel_indices).astype(key_type)
-        # Float rounding may put a point of the last layer at exactly n.
-        np.minimum(index, n - 1, out=index)
+        # 0 <= q < size / voxel <= n, so the truncation is the voxel index, at most n - 1.
         keys *= key_type(n)
-        keys += index
+        keys += scaled[axis].take(pixel_indices).astype(key_type)
     return pixel_indices, keys
 
 
@@ -209,9 +219,8 @@ def _integrate_hits(
     # Sort (voxel key, payload) pairs packed in one int64, the key in the high 32 bits: a single
     # SIMD value sort, several times faster than an argsort followed by gathers, and
     # deterministic. The payload is the target's probability itself (its float32 bits) for a
-    # target-only map, else the point's index. The halves are written as int32 words in place.
-    if label_map.grid.num_voxels > 2**31 or num_points > 2**31:  # pragma: no cover
-        raise ValueError(f"grid of {label_map.grid.num_voxels} voxels is too large to integrate")
+    # target-only map, else the point's index. The halves are written as int32 words in place
+    # (maps hold fewer than 2^31 voxels).
     target_only = label_map.is_target_only
     packed = np.empty(num_points, dtype=np.int64)
     words = packed.view(np.int32).reshape(num_points, 2)
@@ -222,7 +231,7 @@ def _integrate_hits(
     else:
         words[:, low] = np.arange(num_points, dtype=np.int32)
     packed.sort()
-    sorted_keys = words[:, high].astype(np.int64)
+    sorted_keys = words[:, high]
     if target_only:
         sorted_probability = words[:, low].view(np.float32)
     else:
@@ -231,8 +240,10 @@ def _integrate_hits(
     is_start[0] = True
     np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=is_start[1:])
     starts = np.flatnonzero(is_start)
-    counts = np.diff(np.append(starts, num_points)).astype(np.float32)
-    hit_voxels = sorted_keys[starts]
+    counts = np.empty(starts.size, dtype=np.float32)
+    np.subtract(starts[1:], starts[:-1], out=counts[:-1], casting="unsafe")
+    counts[-1] = num_points - starts[-1]
+    hit_voxels = sorted_keys.take(starts).astype(np.int64)
 
     if target_only:
         mean = np.add.reduceat(sorted_probability, starts)
@@ -257,7 +268,8 @@ def _integrate_hits(
     np.divide(mean, delta, out=delta)
     np.log(delta, out=delta)
     label_map.add_hit_log_odds(hit_voxels, delta.astype(np.float32, copy=False))
-    _increment(label_map.hit_count, hit_voxels)
+    if label_map.config.count_hits:
+        _increment(label_map.hit_count, hit_voxels)
     return hit_voxels
 
 

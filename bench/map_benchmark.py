@@ -1,0 +1,355 @@
+"""Label map integration speed against OctoMap, on one realistic 640x480 frame of a shelf bin.
+
+Scene: a bin 0.45 m deep, 0.30 m wide and 0.30 m high (the clip box) with a floor, back and side
+walls and a ceiling (label 0) whose inner faces lie 1 mm inside the clip box, and five items on
+the floor. The camera stands 0.60 m in front of the opening, looking in; its field of view
+(fx = fy = 1280 px, 28 x 21 degrees) spans the opening, so nearly all of the 307,200 pixels return
+a point in the bin (97 %; the rest hit the walls just outside the clip box). Each frame moves the
+camera by up to 1 cm and 1 degree. The probability image is a 40-channel softmax of noise plus a
+bump on each pixel's true label, drawn anew per frame.
+
+Cases (ours with ``integrate_frame`` from depth + probabilities + pose, registration included;
+OctoMap on the same frame's 307,200 world points, already converted to float64):
+
+* ``a_target_1mm``: target-only map, 1 mm voxels, no carving, log-odds only (``count_hits``
+  off, like OctoMap's tree; hit counting adds one random memory access per hit voxel, about
+  10 % here), vs ``OcTree.updateNodes``.
+* ``b_labels40_5mm_carve``: 40 labels, 5 mm, projective carving and shadow bookkeeping, vs
+  ``OcTree.insertPointCloud`` (ray casting from the camera origin, binary occupancy).
+* ``c_labels40_10mm_carve``: the same at 10 mm.
+
+OctoMap is timed two ways, both leaving its tree query-ready after each frame as ours is:
+``lazy_eval=False`` (the default call; ``octomap_ms_per_frame`` and ``ratio``) and
+``lazy_eval=True`` followed by ``updateInnerOccupancy()`` (``octomap_lazy_eval_ms_per_frame``,
+``ratio_lazy_eval``); ``ratio`` = OctoMap / ours. Ours runs before and after OctoMap, and its
+median is over both runs, to even out a drift of the (shared) machine's load.
+
+Each case runs in its own subprocess. ``peak_rss_mb`` (``resource.getrusage`` max RSS) is read
+after our map has taken all frames and before OctoMap is imported: that case's own peak,
+synthetic frames included; ``baseline_rss_mb`` is the same process just before the map is built.
+``--ray-sampling-frames K`` also times carving by numpy ray sampling (the alternative to the
+projective pass) on K frames.
+
+Run:
+    python bench/map_benchmark.py [--json FILE] [--frames N] [--ray-sampling-frames K]
+        [--only CASE ...]
+"""
+
+import argparse
+import json
+import math
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from shelfpick.perception.camera_model import (
+    CameraIntrinsics,
+    SceneBox,
+    depth_image_to_points_W,
+    look_at,
+    points_in_box_mask,
+    render_boxes,
+)
+from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
+from shelfpick.perception.map_integrator import integrate_frame
+
+CASES = {
+    "a_target_1mm": {
+        "config": {
+            "voxel_size_m": 0.001,
+            "target_label": 5,
+            "carve_free_space": False,
+            "track_shadows": False,
+            # Log-odds alone, as OctoMap's tree keeps them (hit counting on: see the docstring).
+            "count_hits": False,
+        },
+        "octomap": "updateNodes",
+    },
+    "b_labels40_5mm_carve": {"config": {"voxel_size_m": 0.005}, "octomap": "insertPointCloud"},
+    "c_labels40_10mm_carve": {"config": {"voxel_size_m": 0.01}, "octomap": "insertPointCloud"},
+}
+
+NUM_LABELS = 40
+BIN_SIZE_M = (0.45, 0.30, 0.30)
+INTRINSICS = CameraIntrinsics(width=640, height=480, fx=1280.0, fy=1280.0, cx=319.5, cy=239.5)
+
+
+def pose(p, yaw=0.0, pitch=0.0):
+    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    X = np.eye(4)
+    X[:3, :3] = Rz @ Ry
+    X[:3, 3] = p
+    return X
+
+
+def bin_scene():
+    """The clip box pose and the boxes of the scene (bin opening at x = 0, floor at z = 0)."""
+    depth_m, width_m, height_m = BIN_SIZE_M
+    X_WBin = pose([depth_m / 2, 0.0, height_m / 2])
+    inset_m, wall_m = 0.001, 0.02
+    x_center = depth_m / 2
+    half_wall_m = wall_m / 2
+    walls = [
+        # Floor, ceiling, back, left and right.
+        SceneBox(pose([x_center, 0, inset_m - half_wall_m]), (depth_m, width_m, wall_m), 0),
+        SceneBox(
+            pose([x_center, 0, height_m - inset_m + half_wall_m]), (depth_m, width_m, wall_m), 0
+        ),
+        SceneBox(
+            pose([depth_m - inset_m + half_wall_m, 0, height_m / 2]), (wall_m, width_m, height_m), 0
+        ),
+        SceneBox(
+            pose([x_center, width_m / 2 - inset_m + half_wall_m, height_m / 2]),
+            (depth_m, wall_m, height_m),
+            0,
+        ),
+        SceneBox(
+            pose([x_center, -width_m / 2 + inset_m - half_wall_m, height_m / 2]),
+            (depth_m, wall_m, height_m),
+            0,
+        ),
+    ]
+    floor_z = inset_m
+    items = [
+        SceneBox(pose([0.25, 0.04, floor_z + 0.05], yaw=0.4), (0.12, 0.09, 0.10), 5),
+        SceneBox(pose([0.15, -0.08, floor_z + 0.04], yaw=-0.2), (0.08, 0.06, 0.08), 12),
+        SceneBox(pose([0.36, -0.03, floor_z + 0.06]), (0.06, 0.20, 0.12), 22),
+        SceneBox(pose([0.10, 0.09, floor_z + 0.015], yaw=0.1), (0.20, 0.10, 0.03), 19),
+        SceneBox(pose([0.30, 0.10, floor_z + 0.11]), (0.07, 0.07, 0.22), 29),
+    ]
+    return X_WBin, walls + items
+
+
+def camera_poses(num_frames, seed=0):
+    """Camera 0.60 m in front of the opening at mid height, jittered by 1 cm and 1 degree."""
+    rng = np.random.default_rng(seed)
+    X_WC_nominal = look_at([-0.60, 0.0, BIN_SIZE_M[2] / 2], [0.0, 0.0, BIN_SIZE_M[2] / 2])
+    poses = []
+    for _ in range(num_frames):
+        angles = rng.uniform(-math.radians(1.0), math.radians(1.0), 2)
+        jitter = pose(rng.uniform(-0.01, 0.01, 3), *angles)
+        X_WC = X_WC_nominal.copy()
+        X_WC[:3, :3] = jitter[:3, :3] @ X_WC[:3, :3]
+        X_WC[:3, 3] += jitter[:3, 3]
+        poses.append(X_WC)
+    return poses
+
+
+class ProbabilityImages:
+    """Softmax of fixed noise plus a bump of 5 on each pixel's true label, into one buffer."""
+
+    def __init__(self, seed=0):
+        rng = np.random.default_rng(seed)
+        shape = (INTRINSICS.height, INTRINSICS.width, NUM_LABELS)
+        self._noise = rng.standard_normal(shape, dtype=np.float32)
+        self.buffer = np.empty(shape, dtype=np.float32)
+
+    def make(self, label_image, shift):
+        np.copyto(self.buffer, np.roll(self._noise, shift, axis=1))
+        np.put_along_axis(self.buffer, label_image[..., np.newaxis].astype(np.int64), 5.0, -1)
+        self.buffer -= self.buffer.max(axis=2, keepdims=True)
+        np.exp(self.buffer, out=self.buffer)
+        self.buffer /= self.buffer.sum(axis=2, keepdims=True)
+        return self.buffer
+
+
+def ray_sampling_free_voxels(grid, points_W, p_WOrigin, margin_m, chunk=16384):
+    """The alternative to projective carving, timed for comparison only: the voxels crossed by
+    each camera-to-return segment (up to a margin before the return), found by sampling every
+    segment inside the clip box at half-voxel steps, vectorized over chunks of rays."""
+    X_BoxW = np.linalg.inv(grid.X_WBox)
+    half = 0.5 * grid.size_m
+    origin = X_BoxW[:3, :3] @ p_WOrigin + X_BoxW[:3, 3]
+    direction = points_W.astype(np.float64) @ X_BoxW[:3, :3].T + X_BoxW[:3, 3] - origin
+    length = np.linalg.norm(direction, axis=1)
+    safe = np.where(np.abs(direction) < 1e-12, 1e-12, direction)
+    t_low, t_high = (-half - origin) / safe, (half - origin) / safe
+    t_near = np.clip(np.max(np.minimum(t_low, t_high), axis=1), 0.0, 1.0)
+    t_far = np.clip(np.min(np.maximum(t_low, t_high), axis=1), 0.0, 1.0 - margin_m / length)
+    rays = np.flatnonzero(t_near < t_far)
+    step_m = 0.5 * grid.voxel_size_m
+    free = np.zeros(grid.num_voxels, dtype=bool)
+    shape = np.array(grid.shape)
+    for begin in range(0, rays.size, chunk):
+        ray = rays[begin : begin + chunk]
+        steps = np.arange(int(np.ceil(np.max((t_far[ray] - t_near[ray]) * length[ray]) / step_m)))
+        t = t_near[ray, np.newaxis] + steps * (step_m / length[ray, np.newaxis])
+        inside = t < t_far[ray, np.newaxis]
+        samples = origin + t[..., np.newaxis] * direction[ray, np.newaxis, :]
+        ijk = np.floor((samples[inside] + half) / grid.voxel_size_m).astype(np.int64)
+        ijk = np.clip(ijk, 0, shape - 1)
+        free[np.ravel_multi_index(ijk.T, grid.shape)] = True
+    return free
+
+
+def peak_rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_case(name, num_frames, ray_sampling_frames=0):
+    """Runs one case; returns its figures (see the module docstring)."""
+    case = CASES[name]
+    X_WBin, scene = bin_scene()
+    poses = camera_poses(num_frames)
+    depths, label_images = [], []
+    for X_WC in poses:
+        frame = render_boxes(
+            scene, INTRINSICS, X_WC, num_labels=NUM_LABELS, make_probabilities=False
+        )
+        depths.append(frame.depth)
+        label_images.append(frame.label_image)
+    probabilities = ProbabilityImages()
+    probabilities.make(label_images[0], 0)
+    points_W, _ = depth_image_to_points_W(depths[0], INTRINSICS, poses[0])
+    fraction_in_box = float(points_in_box_mask(points_W, X_WBin, BIN_SIZE_M).mean())
+    num_points = int(points_W.shape[0])
+    del points_W
+    config = LabelMapConfig(**case["config"])
+    baseline_rss = peak_rss_mb()
+
+    def time_ours():
+        label_map = LabelOccupancyMap(X_WBin, BIN_SIZE_M, config)
+        times = []
+        for index, X_WC in enumerate(poses):
+            image = probabilities.make(label_images[index], index)
+            start = time.perf_counter()
+            integrate_frame(label_map, depths[index], image, INTRINSICS, X_WC)
+            times.append(time.perf_counter() - start)
+        return label_map, times
+
+    # Ours first, alone: its peak memory is read before OctoMap is even imported.
+    label_map, ours_s = time_ours()
+    ours_rss = peak_rss_mb()
+    target_voxels = int(label_map.occupied_flat_indices(5).size)
+
+    ray_sampling_s = []
+    if config.carve_free_space:
+        margin_m = config.carve_margin_voxels * config.voxel_size_m
+        for index in range(ray_sampling_frames):
+            points_W, _ = depth_image_to_points_W(depths[index], INTRINSICS, poses[index])
+            start = time.perf_counter()
+            ray_sampling_free_voxels(label_map.grid, points_W, poses[index][:3, 3], margin_m)
+            ray_sampling_s.append(time.perf_counter() - start)
+    del label_map
+
+    import octomap
+
+    def time_octomap(lazy_eval):
+        tree = octomap.OcTree(config.voxel_size_m)
+        times = []
+        for index, X_WC in enumerate(poses):
+            points_W, _ = depth_image_to_points_W(depths[index], INTRINSICS, X_WC)
+            points_W = np.ascontiguousarray(points_W, dtype=np.float64)
+            origin = np.ascontiguousarray(X_WC[:3, 3], dtype=np.float64)
+            start = time.perf_counter()
+            if case["octomap"] == "updateNodes":
+                tree.updateNodes(points_W, True, lazy_eval=lazy_eval)
+            else:
+                tree.insertPointCloud(points_W, origin, maxrange=-1.0, lazy_eval=lazy_eval)
+            if lazy_eval:
+                tree.updateInnerOccupancy()  # query-ready after each frame, as our map is
+            times.append(time.perf_counter() - start)
+        return times
+
+    eager_s = time_octomap(lazy_eval=False)
+    lazy_s = time_octomap(lazy_eval=True)
+    # Ours again after OctoMap: the median over both runs evens out a drift of the machine's load.
+    label_map, ours_again_s = time_ours()
+    ours_s += ours_again_s
+
+    ms_per_frame = 1e3 * statistics.median(ours_s)
+    octomap_ms = 1e3 * statistics.median(eager_s)
+    octomap_lazy_ms = 1e3 * statistics.median(lazy_s)
+    return {
+        "ms_per_frame": ms_per_frame,
+        "octomap_ms_per_frame": octomap_ms,
+        "ratio": octomap_ms / ms_per_frame,
+        "peak_rss_mb": ours_rss,
+        "octomap_lazy_eval_ms_per_frame": octomap_lazy_ms,
+        "ratio_lazy_eval": octomap_lazy_ms / ms_per_frame,
+        "baseline_rss_mb": baseline_rss,
+        "octomap_peak_rss_mb": peak_rss_mb(),
+        "frames": num_frames,
+        "points_per_frame": num_points,
+        "fraction_points_in_clip_box": fraction_in_box,
+        "voxels": int(label_map.grid.num_voxels),
+        "target_voxels_occupied": target_voxels,
+        "ours_ms_first_frame": 1e3 * ours_s[0],
+        "ray_sampling_carve_ms": (
+            1e3 * statistics.median(ray_sampling_s) if ray_sampling_s else None
+        ),
+        "octomap_method": case["octomap"],
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", help="write the results to this file")
+    parser.add_argument("--frames", type=int, default=12, help="frames per case (>= 10)")
+    parser.add_argument(
+        "--ray-sampling-frames",
+        type=int,
+        default=0,
+        help="also time a numpy ray-sampling carve (the alternative to projective carving) on "
+        "this many frames of the carving cases",
+    )
+    parser.add_argument("--case", choices=sorted(CASES), help=argparse.SUPPRESS)
+    parser.add_argument("--only", nargs="+", choices=sorted(CASES), help="run only these cases")
+    args = parser.parse_args()
+
+    if args.case:
+        result = run_case(args.case, args.frames, args.ray_sampling_frames)
+        print(json.dumps(result))
+        return
+
+    results = {}
+    for name in args.only or CASES:
+        command = [sys.executable, __file__, "--case", name, "--frames", str(args.frames)]
+        command += ["--ray-sampling-frames", str(args.ray_sampling_frames)]
+        output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
+        results[name] = json.loads(output.strip().splitlines()[-1])
+
+    any_result = next(iter(results.values()))
+    print(
+        f"{any_result['points_per_frame']} points/frame "
+        f"({100 * any_result['fraction_points_in_clip_box']:.1f}% in the clip box), "
+        f"median over {args.frames} frames; ratio = OctoMap / ours"
+    )
+    header = (
+        f"{'case':<24}{'ours ms':>9}{'octomap ms':>12}{'ratio':>8}{'peak RSS MB':>13}"
+        f"{'| lazy_eval ms':>15}{'ratio':>8}"
+    )
+    print(header)
+    print("-" * len(header))
+    for name, result in results.items():
+        print(
+            f"{name:<24}{result['ms_per_frame']:>9.1f}{result['octomap_ms_per_frame']:>12.1f}"
+            f"{result['ratio']:>7.1f}x{result['peak_rss_mb']:>13.0f}"
+            f"{result['octomap_lazy_eval_ms_per_frame']:>15.1f}{result['ratio_lazy_eval']:>7.1f}x"
+        )
+    print(
+        f"octomap ms: lazy_eval=False (the default call). lazy_eval ms: lazy_eval=True plus "
+        f"updateInnerOccupancy(). Peak RSS: the case's process after our map took all frames "
+        f"(before OctoMap), synthetic frames included; {any_result['baseline_rss_mb']:.0f} MB "
+        f"before the map was built."
+    )
+    for name, result in results.items():
+        if result["ray_sampling_carve_ms"] is not None:
+            print(
+                f"{name}: carving by numpy ray sampling {result['ray_sampling_carve_ms']:.0f} ms "
+                f"per frame (free-space part only) vs the whole projective frame "
+                f"{result['ms_per_frame']:.1f} ms"
+            )
+    if args.json:
+        with open(args.json, "w") as file:
+            json.dump(results, file, indent=2)
+
+
+if __name__ == "__main__":
+    main()
