@@ -8,14 +8,14 @@ Probabilities are the ground-truth labels made soft (0.9 on the true label), so 
 does not depend on the network. Two fusions (40-label maps, 5 mm) see the same frames: one gated by
 the camera velocity from the plant's kinematics, one that fuses every frame.
 
-Measured (160x120, see the printout): without the gate a third of the target's voxels lie more
-than 1 cm outside its true box, neighbors' labels land inside it and the centroid is worse; with
-the gate there are none and the map is bit-identical to a synchronized sensor's. The paper's box IU,
-however, is HIGHER without the gate (about 0.11 vs 0.02): the still views give a surface-only map
-that fills little of the box (and the top layer's voxel centers sit just above the top face), while
-the smear along the viewing rays puts voxels inside the box. Box IU rewards that smear, so it is not
-the measure that shows what the gate protects; the outliers, the label leakage and the centroid
-are.
+Measured (160x120, see the printout): the target's solid segment (the map's shadow-based
+completion, as the pipeline reports it) has a box IU of about 0.55 with the gate and 0.17-0.26
+without it. Without the gate a third of the target's voxels lie more than 1 cm outside its true
+box, neighbors' labels land inside it and the centroid is worse; with the gate there are none and
+the map is bit-identical to a synchronized sensor's. The paper's surface-only box IU, however, is
+HIGHER without the gate (about 0.11 vs 0.02): the still views give a one-voxel shell that fills
+little of the box (and the top layer's voxel centers sit just above the top face), while the smear
+along the viewing rays puts voxels inside the box. The test prints and checks both.
 """
 
 import numpy as np
@@ -48,6 +48,7 @@ from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.checkerboard_localization import rendered_image_intrinsics
 from shelfpick.perception.label_map import LabelMapConfig
 from shelfpick.perception.metrics3d import voxel_counts, voxels_in_oriented_box
+from shelfpick.perception.solid_completion import complete_solid
 from shelfpick.planning.look_around import LookAroundConfig, look_around_viewpoints
 from shelfpick.systems.camera_timing import (
     CameraTimingConfig,
@@ -172,6 +173,7 @@ def _build(gated_config, ungated_config, move_s=MOVE_S, pan_offsets_rad=PAN_OFFS
 def _measure(label_map, target, X_WItem, size_m):
     truth = voxels_in_oriented_box(label_map, X_WItem, size_m)
     counts = voxel_counts(label_map, label_map.occupied_mask(target), truth)
+    solid_counts = voxel_counts(label_map, complete_solid(label_map, target), truth)
     points_W = label_map.occupied_points_W(target)
     p_ItemPoints = X_WItem.inverse().multiply(points_W.T).T
     # Farther than 1 cm outside the true box: smear, not voxel quantization.
@@ -180,6 +182,7 @@ def _measure(label_map, target, X_WItem, size_m):
     others_in_box = int(np.sum(truth & (labels >= 0) & (labels != target)))
     return {
         "box_iu": counts.iou,
+        "solid_box_iu": solid_counts.iou,
         "voxels": len(points_W),
         "outliers": outliers,
         "centroid_error_m": float(np.linalg.norm(points_W.mean(axis=0) - X_WItem.translation())),
@@ -189,7 +192,12 @@ def _measure(label_map, target, X_WItem, size_m):
 
 def _run(lag_frames):
     target = item_by_name(TARGET_ITEM).label
-    common = dict(target_label=target, map=LabelMapConfig(voxel_size_m=0.005, track_shadows=False),
+    # Shadows on, as in the pipeline, with the thickness limit set from the target's catalog size.
+    map_config = LabelMapConfig(
+        voxel_size_m=0.005, track_shadows=True,
+        shadow_thickness_m=float(max(item_by_name(TARGET_ITEM).dims_m)),
+    )
+    common = dict(target_label=target, map=map_config,
                   max_speed_m_per_s=0.01, max_angular_speed_rad_per_s=0.02, dwell_s=0.2)
     diagram, context, fusions, X_WItem, size_m, end_time = _build(
         LabelMapFusionConfig(**common), LabelMapFusionConfig(**common, gate_enabled=False),
@@ -210,12 +218,16 @@ def test_gate_keeps_the_timing_offset_out_of_the_map():
     results, end_time = _run(lag_frames=1)
     for name in ("gated", "ungated"):
         r = results[name]
-        print(f"{name} (depth 1 frame older than color): target box IU {r['box_iu']:.3f}, "
+        print(f"{name} (depth 1 frame older than color): target solid box IU "
+              f"{r['solid_box_iu']:.3f}, surface-only box IU {r['box_iu']:.3f}, "
               f"{r['voxels']} target voxels, {r['outliers']} > 1 cm outside the true box, "
               f"centroid error {r['centroid_error_m'] * 1e3:.1f} mm, "
               f"{r['other_labels_in_box']} other-label voxels inside the target box, "
               f"fused {r['stats'].frames_fused}, skipped {r['stats'].frames_skipped}")
     gated, ungated = results["gated"], results["ungated"]
+    # The measured comparison: the target's box IU (of its solid segment) is higher with the gate.
+    assert gated["solid_box_iu"] > 0.4
+    assert gated["solid_box_iu"] > 1.5 * ungated["solid_box_iu"]
     # One frame per still viewpoint; every motion frame is refused as moving.
     assert gated["stats"].frames_fused == 3
     # Two 0.3 s motions at 30 Hz: 18 frames, all but the slowest ends above the thresholds.
@@ -226,8 +238,8 @@ def test_gate_keeps_the_timing_offset_out_of_the_map():
     assert gated["outliers"] == 0 and ungated["outliers"] > 0.1 * ungated["voxels"]
     assert gated["other_labels_in_box"] == 0 < ungated["other_labels_in_box"]
     assert gated["centroid_error_m"] < ungated["centroid_error_m"]
-    # The box IU is NOT higher with the gate here: a surface-only map fills little of a box, and
-    # the smear along the view rays puts many voxels inside it (see the module docstring).
+    # The surface-only box IU is NOT higher with the gate: a one-voxel shell fills little of a
+    # box, and the smear along the view rays puts many voxels inside it (module docstring).
     assert ungated["box_iu"] > gated["box_iu"]
 
     # The gated map does not depend on the offset at all: identical to a synchronized sensor's.
