@@ -23,10 +23,11 @@ negative shoulder/elbow pitch raises the arm/forearm forward; positive shoulder 
 left arm outward (+y) and the right arm inward.
 
 Each hand is a parallel gripper: a palm and two actuated prismatic fingers; a finger's joint value
-is its pad's distance from the hand's center plane, 0 (closed, pads touching) .. 0.07 m (open,
-0.14 m gap). The tool frame ``{side}_hand_tool`` sits midway between the two pads' centers, +z
-pointing out of the palm along the fingers (the approach direction), +y along finger_1's opening
-direction (the closing direction is along y).
+is its pad's distance from the hand's center plane, 0 (closed, pads touching) .. 0.10 m (open,
+0.20 m gap: wide enough for the 0.17 m folded tee shirt; the palm is 0.14 m wide, so open fingers
+stand beyond it). The tool frame ``{side}_hand_tool`` sits midway between the two pads' centers,
++z pointing out of the palm along the fingers (the approach direction), +y along finger_1's
+opening direction (the closing direction is along y).
 
 Every joint has a PD-controlled actuator (``<drake:controller_gains>``). On a discrete
 MultibodyPlant (SAP-family contact approximation, e.g. the default ``lagged``), the model
@@ -79,7 +80,7 @@ CAMERA_FRAME = "head_camera_optical"
 LEFT_TOOL_FRAME = "left_hand_tool"
 RIGHT_TOOL_FRAME = "right_hand_tool"
 
-GRIPPER_OPEN_M = 0.07  # per finger: 0.14 m between the pads
+GRIPPER_OPEN_M = 0.10  # per finger: 0.20 m between the pads
 GRIPPER_CLOSED_M = 0.0  # pads touching; on an item of width w the PD squeezes with kp w / 2
 SQUAT_RANGE_M = (-0.20, 0.0)
 FINGER_PAD_MU = 1.2
@@ -94,6 +95,8 @@ FOREARM_M = 0.25
 PALM_FACE_M = 0.06  # wrist center to the palm face, along the approach axis
 FINGER_LENGTH_M = 0.08
 FINGER_PAD_THICKNESS_M = 0.012
+FINGER_PAD_WIDTH_M = 0.025  # along the palm's x
+PALM_SIZE_M = (0.04, 0.14, 0.04)  # the palm box (x, y, z), its far face at PALM_FACE_M
 TOOL_OFFSET_M = PALM_FACE_M + FINGER_LENGTH_M / 2  # wrist center to the tool frame
 
 _SILVER = (0.78, 0.79, 0.82)
@@ -169,13 +172,14 @@ def _arm_links(side: str) -> list[LinkSpec]:
         ),
         LinkSpec(f"{side}_wrist_yaw_link", 0.3, (_prim("sphere", (0.035,), rgb=_DARK),)),
         LinkSpec(f"{side}_wrist_pitch_link", 0.3, (_prim("sphere", (0.03,), rgb=_DARK),)),
-        # Palm frame: +z out of the palm along the fingers, +y toward finger_1.
+        # Palm frame: +z out of the palm along the fingers, +y toward finger_1. The palm is
+        # narrower than the open fingers' span so the hand fits the side bins' front opening.
         LinkSpec(
             f"{side}_palm",
             0.5,
             (
                 _prim("cylinder", (0.03, 0.02), (0, 0, 0.01), _DARK),
-                _prim("box", (0.05, 0.17, 0.04), (0, 0, PALM_FACE_M - 0.02), _BLUE, True),
+                _prim("box", PALM_SIZE_M, (0, 0, PALM_FACE_M - PALM_SIZE_M[2] / 2), _BLUE, True),
             ),
         ),
         LinkSpec(
@@ -184,7 +188,7 @@ def _arm_links(side: str) -> list[LinkSpec]:
             (
                 _prim(
                     "box",
-                    (0.025, FINGER_PAD_THICKNESS_M, FINGER_LENGTH_M),
+                    (FINGER_PAD_WIDTH_M, FINGER_PAD_THICKNESS_M, FINGER_LENGTH_M),
                     (0, FINGER_PAD_THICKNESS_M / 2, FINGER_LENGTH_M / 2),
                     _PAD,
                     True,
@@ -198,7 +202,7 @@ def _arm_links(side: str) -> list[LinkSpec]:
             (
                 _prim(
                     "box",
-                    (0.025, FINGER_PAD_THICKNESS_M, FINGER_LENGTH_M),
+                    (FINGER_PAD_WIDTH_M, FINGER_PAD_THICKNESS_M, FINGER_LENGTH_M),
                     (0, -FINGER_PAD_THICKNESS_M / 2, FINGER_LENGTH_M / 2),
                     _PAD,
                     True,

@@ -1,5 +1,6 @@
 # The default shelfpick scenario: pick the folded T-shirt out of bin_H (middle column, row G-I, at the
-# humanoid's chest), with three other items beside it and one item in each neighbouring bin.
+# humanoid's chest), with two items beside it, a tissue box behind it and one item in each
+# neighbouring bin.
 # Schema: shelfpick.scenarios.schema.Scenario (unknown keys are errors). Units: meters, degrees, seconds.
 name: default
 random_seed: 7
@@ -21,10 +22,24 @@ robot:
 # x toward the picking face, z up) places it instead.
 bin_contents:
   bin_H:
+    # Placed, not dropped: the 0.20 m gripper closes across the shirt's 0.17 m width only when it
+    # lies lengthwise, and the neighbours stand clear of the hand's way in (the shirt's sides).
     - name: cherokee_easy_tee_shirt
+      X_BinItem:
+        translation: [0.06, -0.025, -0.0975]
+        rotation: !Rpy { deg: [0.0, 0.0, 0.0] }
     - name: crayola_24_ct
+      X_BinItem:
+        translation: [-0.06, 0.125, -0.0750]
+        rotation: !Rpy { deg: [90.0, 0.0, 0.0] }
     - name: expo_dry_erase_board_eraser
+      X_BinItem:
+        translation: [0.10, 0.12, -0.0825]
+        rotation: !Rpy { deg: [90.0, 0.0, 0.0] }
     - name: kleenex_tissue_box
+      X_BinItem:
+        translation: [-0.135, -0.025, -0.0575]
+        rotation: !Rpy { deg: [0.0, 0.0, 0.0] }
   bin_G:
     - name: i_am_a_bunny_book
       X_BinItem:

@@ -1,0 +1,377 @@
+"""Training FCN-32s / FCN-8s from scratch on a shelfpick segmentation dataset.
+
+Softmax cross-entropy over all pixels, Adam with the paper's betas (0.9, 0.99) and, since there are
+no ImageNet weights to fine-tune, a from-scratch learning rate (1e-3 by default instead of the
+paper's 1e-5) decayed polynomially (power 0.9) to zero at the end of training (the last iteration,
+or the wall-time budget ``max_wall_s`` if that comes first). Every
+``val_every`` iterations the model is evaluated on the validation split; the checkpoint with the
+best validation mean IU is kept as ``best.pt`` (as the paper picked its iteration 6000), the
+latest as ``last.pt``. The output directory also gets ``history.json``, ``train.log`` and
+``learning_curve.png`` (loss, pixel accuracy and mean IU, train and validation).
+
+Checkpoint dictionary keys: ``model_state``, ``optimizer_state``, ``iteration``, ``config`` (model
+name, width, num_classes, image_size, lr, ...; see :class:`TrainConfig` and :func:`model_config`),
+``git_revision``, ``val_metrics`` (loss, pixel_accuracy, mean_iu, per_class_iu), ``label_names``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import subprocess
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from shelfpick.models.catalog import NUM_CLASSES, label_names
+from shelfpick.perception.dataset import AugmentConfig, SegmentationDataset
+from shelfpick.perception.fcn import DEFAULT_WIDTH, create_model, model_names
+from shelfpick.perception.seg_metrics import ConfusionMatrix
+
+LOGGER = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    """Everything a training run depends on (recorded in every checkpoint).
+
+    Attributes:
+        data_dir: Dataset directory (see :mod:`shelfpick.perception.dataset`).
+        out_dir: Where checkpoints, logs and the learning curve go.
+        model: ``fcn32s`` or ``fcn8s``.
+        width: Channel-width multiplier (1.0 = VGG16).
+        fc6_kernel_size: fc6 kernel (VGG: 7; 3 by default at reduced width).
+        batch_norm: BatchNorm after every convolution (needed from scratch).
+        dropout: Dropout2d after fc6/fc7 (0 disables).
+        num_classes: Output classes.
+        iters: Training iterations (optimizer steps).
+        batch_size: Images per iteration.
+        crop_size: ``(height, width)`` random training crop; None = whole images.
+        lr: Adam learning rate (peak; decays as ``(1 - progress)^0.9`` with ``lr_schedule="poly"``,
+            see :func:`training_progress`).
+        lr_schedule: ``poly`` or ``constant``.
+        beta1, beta2: Adam betas (the paper's 0.9, 0.99).
+        weight_decay: L2 weight decay.
+        val_every: Validation period in iterations.
+        max_val_images: Validate on at most this many validation images (0 = all).
+        max_wall_s: Stop early (with a final validation) after this much wall time; 0 = no limit.
+        seed: Seed of initialization, shuffling and augmentation.
+        num_threads: torch intra-op threads.
+        init_checkpoint: Start from this checkpoint's weights (and Adam state) instead of a
+            random initialization; the schedule starts anew. Model fields must match.
+    """
+
+    data_dir: str = ""
+    out_dir: str = ""
+    model: str = "fcn8s"
+    width: float = DEFAULT_WIDTH
+    fc6_kernel_size: int = 3
+    batch_norm: bool = True
+    dropout: float = 0.0
+    num_classes: int = NUM_CLASSES
+    iters: int = 4000
+    batch_size: int = 8
+    crop_size: tuple[int, int] | None = (224, 224)
+    lr: float = 1e-3
+    lr_schedule: str = "poly"
+    beta1: float = 0.9
+    beta2: float = 0.99
+    weight_decay: float = 1e-5
+    val_every: int = 250
+    max_val_images: int = 0
+    max_wall_s: float = 0.0
+    seed: int = 0
+    num_threads: int = 2
+    init_checkpoint: str = ""
+
+    def validate(self) -> None:
+        """Raises ValueError naming the first bad field."""
+        if self.model not in model_names():
+            raise ValueError(f"model {self.model!r} unknown; known: {', '.join(model_names())}")
+        positive = {"width": self.width, "iters": self.iters, "batch_size": self.batch_size,
+                    "lr": self.lr, "val_every": self.val_every, "num_threads": self.num_threads}
+        for name, value in positive.items():
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value}")
+        if self.lr_schedule not in ("poly", "constant"):
+            raise ValueError(f"lr_schedule must be 'poly' or 'constant', got {self.lr_schedule!r}")
+        if not self.data_dir:
+            raise ValueError("data_dir is required")
+        if not self.out_dir:
+            raise ValueError("out_dir is required")
+
+
+def git_revision() -> str:
+    """Returns ``git rev-parse HEAD`` of this source tree, or ``"unknown"``."""
+    try:
+        result = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+            capture_output=True, text=True, timeout=10, check=True,
+        )
+        return result.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def model_config(config: TrainConfig, image_size: tuple[int, int]) -> dict:
+    """Returns the ``config`` dictionary stored in checkpoints (all of TrainConfig + image size)."""
+    record = dataclasses.asdict(config)
+    record["crop_size"] = list(config.crop_size) if config.crop_size else None
+    record["image_size"] = {"width": int(image_size[0]), "height": int(image_size[1])}
+    return record
+
+
+def evaluate(model: torch.nn.Module, dataset: SegmentationDataset, num_classes: int,
+             batch_size: int = 4, max_images: int = 0) -> dict:
+    """Returns loss, pixel accuracy, mean IU and per-class IU of ``model`` over ``dataset``."""
+    was_training = model.training
+    model.eval()
+    confusion = ConfusionMatrix(num_classes)
+    total_loss = 0.0
+    total_pixels = 0
+    count = len(dataset) if max_images <= 0 else min(max_images, len(dataset))
+    with torch.inference_mode():
+        for start in range(0, count, batch_size):
+            items = [dataset[i] for i in range(start, min(start + batch_size, count))]
+            rgb = torch.stack([item[0] for item in items])
+            label = torch.stack([item[1] for item in items])
+            logits = model(rgb)
+            total_loss += float(F.cross_entropy(logits, label, reduction="sum"))
+            total_pixels += label.numel()
+            confusion.update(label.numpy(), logits.argmax(dim=1).numpy())
+    model.train(was_training)
+    return {
+        "loss": total_loss / max(total_pixels, 1),
+        "pixel_accuracy": confusion.pixel_accuracy(),
+        "mean_iu": confusion.mean_iu(),
+        "per_class_iu": [None if math.isnan(v) else float(v) for v in confusion.per_class_iu()],
+    }
+
+
+def plot_learning_curve(history: list[dict], path: Path, title: str = "") -> None:
+    """Saves loss / pixel accuracy / mean IU over iterations (train and validation) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    iterations = [h["iteration"] for h in history]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for axis, key, name in zip(axes, ("loss", "pixel_accuracy", "mean_iu"),
+                               ("loss", "pixel accuracy", "mean IU"), strict=True):
+        axis.plot(iterations, [h[f"train_{key}"] for h in history], "o-", ms=3, label="train")
+        axis.plot(iterations, [h[f"val_{key}"] for h in history], "s-", ms=3, label="validation")
+        axis.set_xlabel("iteration")
+        axis.set_title(name)
+        axis.grid(alpha=0.3)
+        if key != "loss":
+            axis.set_ylim(0, 1)
+    axes[0].set_yscale("log")
+    axes[0].legend()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def training_progress(config: TrainConfig, iteration: int, elapsed_s: float) -> float:
+    """Returns how far training is, in [0, 1]: by iterations, or by wall time if that is nearer.
+
+    With ``max_wall_s`` the schedule follows whichever budget runs out first, so a run slowed by a
+    busy machine still decays its learning rate to zero by the end.
+    """
+    progress = iteration / config.iters
+    if config.max_wall_s > 0:
+        progress = max(progress, elapsed_s / config.max_wall_s)
+    return min(progress, 1.0)
+
+
+def learning_rate(config: TrainConfig, progress: float) -> float:
+    """Returns the learning rate at ``progress`` (poly: ``lr * (1 - progress)^0.9``)."""
+    if config.lr_schedule == "constant":
+        return config.lr
+    return config.lr * (1.0 - progress) ** 0.9
+
+
+def _load_initial_weights(config: TrainConfig, model: torch.nn.Module,
+                          optimizer: torch.optim.Optimizer) -> None:
+    path = Path(config.init_checkpoint)
+    if not path.is_file():
+        raise FileNotFoundError(f"init_checkpoint not found: {path}")
+    initial = torch.load(path, map_location="cpu", weights_only=True)
+    for field in ("model", "width", "num_classes", "fc6_kernel_size", "batch_norm"):
+        theirs = initial["config"].get(field)
+        if theirs != getattr(config, field):
+            raise ValueError(
+                f"init_checkpoint {path}: {field} is {theirs!r}, this run has "
+                f"{getattr(config, field)!r}")
+    model.load_state_dict(initial["model_state"])
+    if initial.get("optimizer_state"):
+        optimizer.load_state_dict(initial["optimizer_state"])
+
+
+def train(config: TrainConfig, progress: bool = True) -> dict:
+    """Runs training; returns ``{"best_checkpoint", "last_checkpoint", "best_val", ...}``.
+
+    Raises:
+        ValueError: for a bad config field.
+        FileNotFoundError: when the dataset header is missing.
+    """
+    config.validate()
+    torch.set_num_threads(config.num_threads)
+    torch.manual_seed(config.seed)
+    out_dir = Path(config.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log_path = out_dir / "train.log"
+    log_file = log_path.open("a")
+
+    def log(message: str) -> None:
+        line = f"[{time.strftime('%H:%M:%S')}] {message}"
+        log_file.write(line + "\n")
+        log_file.flush()
+        LOGGER.info(message)
+
+    augment = AugmentConfig(crop_size=tuple(config.crop_size) if config.crop_size else None)
+    train_set = SegmentationDataset(config.data_dir, "train", augment=augment, seed=config.seed)
+    val_set = SegmentationDataset(config.data_dir, "val")
+    train_eval_set = SegmentationDataset(config.data_dir, "train")
+    if len(train_set) < config.batch_size:
+        raise ValueError(
+            f"the train split of {config.data_dir} has {len(train_set)} samples, fewer than "
+            f"batch_size {config.batch_size}"
+        )
+    if len(val_set) == 0:
+        raise ValueError(f"the val split of {config.data_dir} is empty")
+    header = train_set.header
+    image_size = (header["image_size"]["width"], header["image_size"]["height"])
+    record = model_config(config, image_size)
+    record["dataset_seed"] = header.get("seed")
+    record["dataset_num_samples"] = header.get("num_samples")
+
+    model = create_model(config.model, num_classes=config.num_classes, width=config.width,
+                         fc6_kernel_size=config.fc6_kernel_size, batch_norm=config.batch_norm,
+                         dropout=config.dropout)
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(trainable, lr=config.lr, betas=(config.beta1, config.beta2),
+                                 weight_decay=config.weight_decay)
+    if config.init_checkpoint:
+        _load_initial_weights(config, model, optimizer)
+    loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True, drop_last=True,
+                        num_workers=0, generator=torch.Generator().manual_seed(config.seed))
+    revision = git_revision()
+    log(f"train {config.model} width {config.width}: {len(train_set)} train / {len(val_set)} val "
+        f"images of {image_size[0]}x{image_size[1]} from {config.data_dir}; "
+        f"{sum(p.numel() for p in trainable)} parameters; config {json.dumps(record)}")
+
+    history: list[dict] = []
+    best_val: dict | None = None
+    best_iteration = -1
+    interval_loss = 0.0
+    interval_batches = 0
+    interval_confusion = ConfusionMatrix(config.num_classes)
+    start_time = time.monotonic()
+    iteration = 0
+    batches = iter(loader)
+    bar = tqdm(total=config.iters, desc=f"train {config.model}", disable=not progress,
+               dynamic_ncols=True)
+
+    def checkpoint(val_metrics: dict) -> dict:
+        return {
+            "model_state": model.state_dict(),
+            "optimizer_state": optimizer.state_dict(),
+            "iteration": iteration,
+            "config": record,
+            "git_revision": revision,
+            "val_metrics": val_metrics,
+            "label_names": list(header.get("label_names") or label_names()),
+            "wall_time_s": time.monotonic() - start_time,
+        }
+
+    model.train()
+    stop = False
+    while not stop:
+        try:
+            rgb, label = next(batches)
+        except StopIteration:
+            batches = iter(loader)
+            rgb, label = next(batches)
+        current_lr = learning_rate(
+            config, training_progress(config, iteration, time.monotonic() - start_time))
+        for group in optimizer.param_groups:
+            group["lr"] = current_lr
+        logits = model(rgb)
+        loss = F.cross_entropy(logits, label)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        iteration += 1
+        loss_value = loss.item()
+        if not math.isfinite(loss_value):
+            raise RuntimeError(f"training diverged at iteration {iteration}: loss {loss_value}")
+        interval_loss += loss_value
+        interval_batches += 1
+        interval_confusion.update(label.numpy(), logits.detach().argmax(dim=1).numpy())
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss_value:.3f}")
+
+        elapsed = time.monotonic() - start_time
+        out_of_time = config.max_wall_s > 0 and elapsed >= config.max_wall_s
+        stop = iteration >= config.iters or out_of_time
+        if iteration % config.val_every != 0 and not stop:
+            continue
+        val = evaluate(model, val_set, config.num_classes, max_images=config.max_val_images)
+        entry = {
+            "iteration": iteration,
+            "elapsed_s": round(time.monotonic() - start_time, 1),
+            "lr": current_lr,
+            "train_loss": interval_loss / max(interval_batches, 1),
+            "train_pixel_accuracy": interval_confusion.pixel_accuracy(),
+            "train_mean_iu": interval_confusion.mean_iu(),
+            "val_loss": val["loss"],
+            "val_pixel_accuracy": val["pixel_accuracy"],
+            "val_mean_iu": val["mean_iu"],
+        }
+        history.append(entry)
+        interval_loss, interval_batches = 0.0, 0
+        interval_confusion.reset()
+        improved = best_val is None or val["mean_iu"] > best_val["mean_iu"]
+        if improved:
+            best_val, best_iteration = val, iteration
+            torch.save(checkpoint(val), out_dir / "best.pt")
+        torch.save(checkpoint(val), out_dir / "last.pt")
+        (out_dir / "history.json").write_text(json.dumps(history, indent=1) + "\n")
+        plot_learning_curve(history, out_dir / "learning_curve.png",
+                            title=f"{config.model} width {config.width}")
+        log(f"it {iteration} ({entry['elapsed_s']:.0f} s) train loss {entry['train_loss']:.4f} "
+            f"acc {entry['train_pixel_accuracy']:.4f} mIU {entry['train_mean_iu']:.4f} | "
+            f"val loss {val['loss']:.4f} acc {val['pixel_accuracy']:.4f} "
+            f"mIU {val['mean_iu']:.4f}{' (best)' if improved else ''}")
+        if out_of_time and iteration < config.iters:
+            log(f"stopping at iteration {iteration}: max_wall_s {config.max_wall_s} reached")
+    bar.close()
+    wall_time_s = time.monotonic() - start_time
+    train_val = evaluate(model, train_eval_set, config.num_classes, max_images=200)
+    summary = {
+        "best_checkpoint": str(out_dir / "best.pt"),
+        "last_checkpoint": str(out_dir / "last.pt"),
+        "best_iteration": best_iteration,
+        "best_val": {k: v for k, v in best_val.items() if k != "per_class_iu"},
+        "iterations": iteration,
+        "wall_time_s": round(wall_time_s, 1),
+        "last_train_eval_200": {k: v for k, v in train_val.items() if k != "per_class_iu"},
+        "history": history,
+    }
+    (out_dir / "summary.json").write_text(
+        json.dumps({k: v for k, v in summary.items() if k != "history"}, indent=1) + "\n")
+    log(f"done: {iteration} iterations in {wall_time_s:.0f} s; best val mIU "
+        f"{best_val['mean_iu']:.4f} at iteration {best_iteration}")
+    log_file.close()
+    return summary
+

@@ -1,0 +1,487 @@
+"""Reach by inverse kinematics: pre-grasp, grasp, lift, retract and place postures.
+
+The IK runs on a *planning model*: a plant holding only the humanoid and the shelf welded at its
+**estimated** pose (the shelf localizer's output), so the plan never reads ground truth. Each
+posture is one ``InverseKinematics`` program on it:
+
+* the tool frame's position at its target (a small box) and its orientation (a small cone) — the
+  approach along the shelf's -x into the bin, the closing axis as the grasp decided;
+* ``AddMinimumDistanceLowerBoundConstraint`` between the robot and the shelf;
+* only the chosen arm, the squat, the waist and (for a deep target) the base's planar position
+  move; the other joints stay where the robot is;
+* a quadratic cost pulls toward the robot's current posture, so consecutive postures stay close.
+
+The tool goes pre-grasp (outside the bin, lifted over the lip, on the approach line) -> above the
+grasp (inside, lifted) -> grasp -> lift (= above) -> retract (= pre-grasp) -> place (over the tote).
+Infeasible IK raises :class:`ReachPlanError` with reason ``reach_infeasible`` and a detail.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.solvers import SnoptSolver, Solve
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder
+
+from shelfpick.models.humanoid import (
+    BASE_JOINTS,
+    HEAD_JOINTS,
+    LEFT_ARM_JOINTS,
+    LEFT_FINGER_JOINTS,
+    LEFT_TOOL_FRAME,
+    RIGHT_ARM_JOINTS,
+    RIGHT_FINGER_JOINTS,
+    RIGHT_TOOL_FRAME,
+    SQUAT_JOINT,
+    WAIST_JOINTS,
+    add_humanoid,
+)
+from shelfpick.models.shelf import add_shelf
+from shelfpick.planning.grasp import GraspDecision
+
+REACH_INFEASIBLE = "reach_infeasible"
+
+ARM_JOINTS = {"left": LEFT_ARM_JOINTS, "right": RIGHT_ARM_JOINTS}
+FINGER_JOINTS = {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}
+TOOL_FRAMES = {"left": LEFT_TOOL_FRAME, "right": RIGHT_TOOL_FRAME}
+
+_SHOULDER_HALF_WIDTH_M = 0.20
+
+# Arm raised forward, elbow bent, palm facing inward: an IK seed in front of the chest.
+_FORWARD_ARM_SEED = {
+    "shoulder_pitch": -1.3,
+    "shoulder_roll": 0.0,
+    "shoulder_yaw": 0.0,
+    "elbow_pitch": -0.5,
+    "wrist_yaw": 0.0,
+    "wrist_pitch": 0.2,
+    "wrist_roll": 0.0,
+}
+
+
+class ReachPlanError(RuntimeError):
+    """The reach cannot be planned.
+
+    Attributes:
+        reason: The failure reason the controller reports (``reach_infeasible``).
+        detail: What failed (which posture, the solver's result, the target).
+    """
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclasses.dataclass
+class ReachConfig:
+    """Tunable numbers of the reach IK.
+
+    Attributes:
+        position_tolerance_m: Half-size of the box the tool's origin must reach.
+        orientation_tolerance_rad: Largest angle between the tool's and the target's orientation.
+        min_distance_to_shelf_m: Smallest distance between robot and shelf geometry.
+        influence_distance_m: Pairs farther apart than this are not evaluated.
+        max_base_step_m: How far the base may step (in x and y) from where it stands.
+        base_motion_weight: Cost weight of base motion (steps are expensive).
+        joint_motion_weight: Cost weight of the moving joints' change.
+        num_approach_waypoints: Intermediate postures on the straight line into the bin.
+        max_seeds: How many initial guesses a posture is tried from before it is infeasible.
+    """
+
+    position_tolerance_m: float = 0.002
+    orientation_tolerance_rad: float = 0.03
+    min_distance_to_shelf_m: float = 0.004
+    influence_distance_m: float = 0.05
+    max_base_step_m: float = 0.6
+    base_motion_weight: float = 5.0
+    joint_motion_weight: float = 0.5
+    num_approach_waypoints: int = 2
+    max_seeds: int = 3
+
+    def validate(self) -> None:
+        """Raises ValueError naming the first bad field."""
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"ReachConfig.{field.name} must be >= 0, got {value!r}")
+        if self.max_seeds < 1:
+            raise ValueError(f"ReachConfig.max_seeds must be >= 1, got {self.max_seeds!r}")
+
+
+@dataclasses.dataclass
+class PlanningModel:
+    """The humanoid and the shelf at its estimated pose, for IK (positions = the humanoid's).
+
+    Attributes:
+        diagram: Plant + SceneGraph (collision queries need the SceneGraph).
+        plant: The planning plant; its positions are exactly the humanoid's.
+        humanoid: The humanoid's instance.
+        X_WShelf: The shelf pose the model was built with.
+        context: A diagram context; IK programs use its plant context.
+    """
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    humanoid: ModelInstanceIndex
+    X_WShelf: RigidTransform
+    context: Context
+
+    def plant_context(self) -> Context:
+        return self.plant.GetMyMutableContextFromRoot(self.context)
+
+    def joint_index(self, joint_name: str) -> int:
+        """Returns the position index of a one-dof joint."""
+        return self.plant.GetJointByName(joint_name, self.humanoid).position_start()
+
+    def tool_pose(self, q: np.ndarray, arm: str) -> RigidTransform:
+        """Returns X_WTool of ``arm`` at humanoid positions ``q``."""
+        context = self.plant_context()
+        self.plant.SetPositions(context, np.asarray(q, dtype=float))
+        frame = self.plant.GetFrameByName(TOOL_FRAMES[arm], self.humanoid)
+        return frame.CalcPoseInWorld(context)
+
+
+def build_planning_model(X_WShelf: RigidTransform) -> PlanningModel:
+    """Builds the planning model with the shelf welded at the estimated ``X_WShelf``."""
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    humanoid = add_humanoid(plant)
+    add_shelf(plant, X_WShelf)
+    plant.Finalize()
+    if plant.num_positions() != plant.num_positions(humanoid):
+        raise RuntimeError("the planning model's positions must be the humanoid's only")
+    diagram = builder.Build()
+    return PlanningModel(
+        diagram=diagram,
+        plant=plant,
+        humanoid=humanoid,
+        X_WShelf=X_WShelf,
+        context=diagram.CreateDefaultContext(),
+    )
+
+
+@dataclasses.dataclass
+class ReachPlan:
+    """The postures of one pick (humanoid positions, planning-model order = instance order).
+
+    Attributes:
+        arm: The arm used.
+        grasp: The grasp decision the plan realizes.
+        q_pregrasp: Tool outside the bin, lifted, fingers open.
+        q_approach: Postures on the way in (the last one is above the grasp, inside the bin).
+        q_grasp: Tool at the grasp pose.
+        q_lift: Tool lifted inside the bin (same as the last approach posture).
+        q_retract: Tool back outside the bin, lifted (the pre-grasp posture).
+        q_place: Tool over the tote.
+    """
+
+    arm: str
+    grasp: GraspDecision
+    q_pregrasp: np.ndarray
+    q_approach: list[np.ndarray]
+    q_grasp: np.ndarray
+    q_lift: np.ndarray
+    q_retract: np.ndarray
+    q_place: np.ndarray
+
+
+def _free_joints(arm: str, move_base: bool) -> list[str]:
+    joints = list(ARM_JOINTS[arm]) + [SQUAT_JOINT, *WAIST_JOINTS]
+    if move_base:
+        joints += list(BASE_JOINTS[:2])
+    return joints
+
+
+def solve_tool_pose(
+    model: PlanningModel,
+    q_current: np.ndarray,
+    arm: str,
+    X_WToolDesired: RigidTransform,
+    config: ReachConfig | None = None,
+    q_seeds: list[np.ndarray] | None = None,
+    move_base: bool = True,
+    base_yaw_free: bool = False,
+    what: str = "tool pose",
+    avoid_shelf: bool = True,
+) -> np.ndarray:
+    """Solves for a posture with the tool of ``arm`` at ``X_WToolDesired``.
+
+    Args:
+        model: The planning model.
+        q_current: The robot's posture now: joints that do not move keep these values, and the
+            cost pulls toward them.
+        arm: ``"left"`` or ``"right"``.
+        X_WToolDesired: The tool's desired pose; +y may point either way (the gripper is
+            symmetric), so the flipped orientation is tried too.
+        config: Tolerances and weights.
+        q_seeds: Initial guesses, tried in order (default: the current posture with the arm
+            raised forward, then the current posture).
+        move_base: Let the base step in x and y (within ``max_base_step_m``).
+        base_yaw_free: Let the base turn as well (for the place).
+        what: Names the posture in errors.
+        avoid_shelf: Keep ``min_distance_to_shelf_m`` from the shelf.
+
+    Returns:
+        The posture.
+
+    Raises:
+        ValueError: for an unknown arm or a wrong-sized ``q_current``.
+        ReachPlanError: ``reach_infeasible`` when no seed gives a feasible solution.
+    """
+    config = config or ReachConfig()
+    config.validate()
+    if arm not in ARM_JOINTS:
+        raise ValueError(f"arm must be 'left' or 'right', got {arm!r}")
+    plant = model.plant
+    q_current = np.asarray(q_current, dtype=float)
+    if q_current.shape != (plant.num_positions(),):
+        raise ValueError(
+            f"q_current must have shape ({plant.num_positions()},), got {q_current.shape}"
+        )
+    free = _free_joints(arm, move_base)
+    if base_yaw_free:
+        free.append(BASE_JOINTS[2])
+    free_indices = np.array([model.joint_index(name) for name in free])
+    lower = np.array(q_current)
+    upper = np.array(q_current)
+    for name, index in zip(free, free_indices, strict=True):
+        joint = plant.GetJointByName(name, model.humanoid)
+        lower[index] = joint.position_lower_limits()[0]
+        upper[index] = joint.position_upper_limits()[0]
+        if name in BASE_JOINTS[:2]:
+            lower[index] = q_current[index] - config.max_base_step_m
+            upper[index] = q_current[index] + config.max_base_step_m
+        if name == BASE_JOINTS[2]:
+            lower[index] = q_current[index] - np.pi / 2
+            upper[index] = q_current[index] + np.pi / 2
+
+    weights = np.zeros(plant.num_positions())
+    weights[free_indices] = config.joint_motion_weight
+    for name in BASE_JOINTS:
+        if name in free:
+            weights[model.joint_index(name)] = config.base_motion_weight
+
+    if q_seeds is None:
+        q_seeds = [forward_arm_seed(model, q_current, arm), q_current]
+    q_seeds = [np.clip(np.asarray(seed, dtype=float), lower, upper) for seed in q_seeds]
+
+    tool_frame = plant.GetFrameByName(TOOL_FRAMES[arm], model.humanoid)
+    R_flip = RotationMatrix.MakeZRotation(np.pi)
+    orientations = [X_WToolDesired.rotation(), X_WToolDesired.rotation() @ R_flip]
+    p_W = X_WToolDesired.translation()
+    tolerance = np.full(3, config.position_tolerance_m)
+
+    best = None
+    failures = []
+    for R_WTool in orientations:
+        for seed in q_seeds[: config.max_seeds]:
+            ik = InverseKinematics(plant, model.plant_context(), with_joint_limits=False)
+            q = ik.q()
+            prog = ik.get_mutable_prog()
+            prog.AddBoundingBoxConstraint(lower, upper, q)
+            ik.AddPositionConstraint(
+                tool_frame, np.zeros(3), plant.world_frame(), p_W - tolerance, p_W + tolerance
+            )
+            ik.AddOrientationConstraint(
+                plant.world_frame(),
+                R_WTool,
+                tool_frame,
+                RotationMatrix(),
+                config.orientation_tolerance_rad,
+            )
+            if avoid_shelf:
+                ik.AddMinimumDistanceLowerBoundConstraint(
+                    config.min_distance_to_shelf_m, config.influence_distance_m
+                )
+            prog.AddQuadraticErrorCost(np.diag(weights), q_current, q)
+            prog.SetInitialGuess(q, seed)
+            result = _SOLVER.Solve(prog, seed, None) if _SOLVER is not None else Solve(prog, seed)
+            if result.is_success():
+                cost = result.get_optimal_cost()
+                if best is None or cost < best[0]:
+                    best = (cost, result.GetSolution(q))
+                break
+            failures.append(str(result.get_solution_result()))
+    if best is None:
+        raise ReachPlanError(
+            REACH_INFEASIBLE,
+            f"IK for the {arm} arm's {what} at p_W = {np.round(p_W, 4).tolist()} failed "
+            f"({', '.join(sorted(set(failures)))})",
+        )
+    return best[1]
+
+
+_SOLVER = SnoptSolver() if SnoptSolver().available() and SnoptSolver().enabled() else None
+
+
+def forward_arm_seed(model: PlanningModel, q_current: np.ndarray, arm: str) -> np.ndarray:
+    """Returns ``q_current`` with ``arm`` raised forward in front of the chest (an IK seed)."""
+    q = np.array(q_current, dtype=float)
+    sign = 1.0 if arm == "left" else -1.0
+    for suffix, value in _FORWARD_ARM_SEED.items():
+        if suffix in ("shoulder_roll", "shoulder_yaw", "wrist_yaw", "wrist_roll"):
+            value = sign * value
+        q[model.joint_index(f"{arm}_{suffix}")] = value
+    return q
+
+
+def aligned_arm_seed(
+    model: PlanningModel,
+    q_current: np.ndarray,
+    arm: str,
+    p_WTarget: np.ndarray,
+    reach_m: float = 0.5,
+    max_step_m: float | None = None,
+) -> np.ndarray:
+    """Returns an IK seed with the base stepped so that ``arm``'s shoulder stands ``reach_m``
+    straight behind the target (along the robot's heading) and the arm raised forward.
+
+    Reaching straight ahead keeps the upper arm clear of a bin's side walls, which a diagonal
+    reach from where the robot stands would hit; the solver does not find that step by itself.
+    """
+    q = forward_arm_seed(model, q_current, arm)
+    x_index, y_index, yaw_index = (model.joint_index(name) for name in BASE_JOINTS)
+    yaw = q[yaw_index]
+    forward_W = np.array([np.cos(yaw), np.sin(yaw)])
+    left_W = np.array([-np.sin(yaw), np.cos(yaw)])
+    side = 1.0 if arm == "left" else -1.0
+    p_xy = np.asarray(p_WTarget, dtype=float)[:2] - reach_m * forward_W
+    p_xy -= side * _SHOULDER_HALF_WIDTH_M * left_W
+    if max_step_m is not None:
+        step = p_xy - q[[x_index, y_index]]
+        length = np.linalg.norm(step)
+        if length > max_step_m:
+            p_xy = q[[x_index, y_index]] + step * (max_step_m / length)
+    q[x_index], q[y_index] = p_xy
+    return q
+
+
+def _with_fingers(model: PlanningModel, q: np.ndarray, arm: str, opening_m: float) -> np.ndarray:
+    q = np.array(q, dtype=float)
+    for name in FINGER_JOINTS[arm]:
+        q[model.joint_index(name)] = opening_m
+    return q
+
+
+def plan_reach(
+    model: PlanningModel,
+    q_current: np.ndarray,
+    grasp: GraspDecision,
+    p_WToolPlace: np.ndarray,
+    config: ReachConfig | None = None,
+) -> ReachPlan:
+    """Plans the postures of a pick with the arm the grasp chose.
+
+    The fingers of the picking arm are set to the grasp's opening in every posture (the
+    controller commands them separately while grasping and releasing).
+
+    Args:
+        model: The planning model (shelf at its estimated pose).
+        q_current: The robot's posture now (its own state).
+        grasp: The grasp decision.
+        p_WToolPlace: Where the tool releases the item (over the tote).
+        config: Tolerances and weights.
+
+    Raises:
+        ReachPlanError: ``reach_infeasible`` naming the posture that failed.
+    """
+    config = config or ReachConfig()
+    arm = grasp.arm
+    q_start = _with_fingers(model, q_current, arm, grasp.finger_open_m)
+    R_WTool = grasp.X_WToolGrasp.rotation()
+    X_WPregrasp = RigidTransform(R_WTool, grasp.p_WToolPregrasp)
+    aligned = aligned_arm_seed(
+        model, q_start, arm, grasp.X_WToolGrasp.translation(), max_step_m=config.max_base_step_m
+    )
+    q_pregrasp = solve_tool_pose(
+        model,
+        q_start,
+        arm,
+        X_WPregrasp,
+        config,
+        q_seeds=[aligned, forward_arm_seed(model, q_start, arm), q_start],
+        what="pre-grasp posture",
+    )
+    # Into the bin on a straight line at the lifted height; the base stays where the pre-grasp
+    # put it only if it can: each waypoint may still step (deep targets).
+    q_approach = []
+    q_previous = q_pregrasp
+    num = config.num_approach_waypoints + 1
+    for k in range(1, num + 1):
+        s = k / num
+        p_W = (1 - s) * grasp.p_WToolPregrasp + s * grasp.p_WToolAbove
+        try:
+            q_previous = solve_tool_pose(
+                model,
+                q_previous,
+                arm,
+                RigidTransform(R_WTool, p_W),
+                config,
+                q_seeds=[q_previous, aligned, forward_arm_seed(model, q_previous, arm)],
+                what=f"approach waypoint {k}/{num}",
+            )
+        except ReachPlanError:
+            # An intermediate waypoint only straightens the path; the last one (above the
+            # grasp, inside the bin) is required.
+            if k == num:
+                raise
+            continue
+        q_approach.append(q_previous)
+    q_grasp = solve_tool_pose(
+        model,
+        q_previous,
+        arm,
+        grasp.X_WToolGrasp,
+        config,
+        q_seeds=[q_previous, aligned, forward_arm_seed(model, q_previous, arm)],
+        what="grasp posture",
+    )
+    q_lift = q_approach[-1]
+    q_retract = q_pregrasp
+    # The place: back at the starting stance (the robot may turn toward the tote); no shelf near.
+    q_home = np.array(q_start)
+    q_place = solve_tool_pose(
+        model,
+        q_home,
+        arm,
+        RigidTransform(R_WTool, np.asarray(p_WToolPlace, dtype=float)),
+        config,
+        q_seeds=[forward_arm_seed(model, q_home, arm), q_retract, q_home],
+        move_base=True,
+        base_yaw_free=True,
+        what="place posture",
+    )
+    return ReachPlan(
+        arm=arm,
+        grasp=grasp,
+        q_pregrasp=q_pregrasp,
+        q_approach=q_approach,
+        q_grasp=q_grasp,
+        q_lift=q_lift,
+        q_retract=q_retract,
+        q_place=q_place,
+    )
+
+
+__all__ = [
+    "ARM_JOINTS",
+    "FINGER_JOINTS",
+    "HEAD_JOINTS",
+    "PlanningModel",
+    "REACH_INFEASIBLE",
+    "ReachConfig",
+    "ReachPlan",
+    "ReachPlanError",
+    "TOOL_FRAMES",
+    "build_planning_model",
+    "aligned_arm_seed",
+    "forward_arm_seed",
+    "plan_reach",
+    "solve_tool_pose",
+]

@@ -1,0 +1,96 @@
+# Paper pick 1: the folded tee shirt lying lengthwise in bin_H (middle column, chest height), a joke
+# book lying in front of it and a toothbrush beside it; an item in each neighbouring bin.
+# Schema: shelfpick.scenarios.schema.Scenario (unknown keys are errors). Units: meters, degrees, seconds.
+name: paper_tee_shirt
+random_seed: 11
+output_dir: out/paper_tee_shirt
+
+X_WShelf:
+  translation: [0.0, 0.0, 0.0]
+  rotation: !Rpy { deg: [0.0, 0.0, 0.0] }
+
+robot:
+  base_x_m: 1.15
+  base_y_m: 0.0
+  base_yaw_deg: 180.0
+
+# Poses in the bin frame (center of the bin's free inside, x toward the picking face, z up; the
+# bins of rows G-I are 0.227 m tall, so the floor is at z = -0.1135).
+bin_contents:
+  bin_H:
+    - name: cherokee_easy_tee_shirt
+      X_BinItem:
+        translation: [-0.04, -0.02, -0.0975]
+        rotation: !Rpy { deg: [0.0, 0.0, 0.0] }
+    - name: laugh_out_loud_joke_book
+      X_BinItem:
+        translation: [0.14, -0.02, -0.1080]
+        rotation: !Rpy { deg: [0.0, 0.0, 90.0] }
+    - name: oral_b_toothbrush_red
+      X_BinItem:
+        translation: [0.0, 0.125, -0.1000]
+        rotation: !Rpy { deg: [0.0, 0.0, 0.0] }
+  bin_G:
+    - name: i_am_a_bunny_book
+      X_BinItem:
+        translation: [0.0, 0.0, -0.108]
+        rotation: !Rpy { deg: [0.0, 0.0, 90.0] }
+  bin_I:
+    - name: dove_beauty_bar
+
+target:
+  item: cherokee_easy_tee_shirt
+  bin: bin_H
+
+# An open tote on a pedestal at the robot's left-front.
+ordered_place:
+  p_WToteBottom_m: [1.0, -0.6, 0.7]
+  size_m: [0.3, 0.4, 0.12]
+  wall_thickness_m: 0.01
+
+plant_config:
+  time_step: 0.002
+  discrete_contact_approximation: sap
+
+# The head RGB-D camera (Drake's CameraConfig); it is attached to the humanoid's head camera frame.
+# 320 x 240, the FCN's training resolution (and a pick well inside 5 minutes of wall time).
+camera:
+  name: head_camera
+  width: 320
+  height: 240
+  focal: !FovDegrees { y: 45.0 }
+  z_near: 0.2
+  z_far: 3.0
+  fps: 30.0
+  renderer_name: vtk
+  renderer_class: RenderEngineVtk
+
+map:
+  voxel_size_m: 0.005
+  num_labels: 40
+  target_only: false
+  p_min: 0.12
+  p_max: 0.97
+  p_miss: 0.4
+  carve_free_space: true
+  solid_completion: true
+
+# The paper's 12 views: legs lowered 150/100/50/0 mm, 3 head pitches 15 deg apart about the pitch
+# that centers the bin.
+look_around:
+  standing_heights_lowered_m: [0.15, 0.10, 0.05, 0.0]
+  head_pitch_offsets_deg: [-15.0, 0.0, 15.0]
+  head_yaw_toward_bin: true
+  settle_before_view_s: 1.0
+
+gating:
+  max_speed_m_per_s: 0.01
+  max_angular_speed_rad_per_s: 0.02
+  dwell_s: 0.3
+  rgb_depth_offset_s: 0.033
+
+visualization:
+  meshcat: true
+  record_html: true
+
+settle_time_s: 1.0

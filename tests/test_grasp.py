@@ -1,0 +1,120 @@
+"""Tests of the grasp decision: arm by side, approach, tool depth/height, finger gap, place."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from shelfpick.models.humanoid import GRIPPER_OPEN_M
+from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.planning.grasp import (
+    GraspConfig,
+    GraspDecisionError,
+    bin_lip_height_W,
+    choose_arm,
+    decide_grasp,
+    hand_drop_below_tool_m,
+    place_tool_position_W,
+)
+
+# The robot stands at x = 1.15 facing the shelf (-x): its left (+y of its base) is world -y.
+X_WBase = RigidTransform(RollPitchYaw(0.0, 0.0, np.pi), [1.15, 0.0, 0.0])
+X_WShelf = RigidTransform()
+
+
+def box_points(center, size, num=7):
+    axes = [np.linspace(-s / 2, s / 2, num) for s in size]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3) + np.asarray(center)
+
+
+def on_floor(bin_name, p_xy_Bin, size):
+    box = bin_inner_box_W(bin_name, X_WShelf)
+    floor_z = box.X_ShelfBin.translation()[2] - box.half_size_m[2]
+    p = box.X_ShelfBin.translation() + np.array([p_xy_Bin[0], p_xy_Bin[1], 0.0])
+    p[2] = floor_z + size[2] / 2
+    return p, floor_z
+
+
+def test_arm_is_chosen_by_the_centroids_side_in_the_robots_frame():
+    assert choose_arm([0.2, -0.3, 1.1], X_WBase) == "left"
+    assert choose_arm([0.2, 0.3, 1.1], X_WBase) == "right"
+    # Turned around (facing +x) the same world point is on the other side.
+    X_WTurned = RigidTransform(RollPitchYaw(0.0, 0.0, 0.0), [-1.0, 0.0, 0.0])
+    assert choose_arm([0.2, -0.3, 1.1], X_WTurned) == "right"
+
+
+def test_standing_item_is_grasped_in_front_of_its_centroid_with_squeezing_fingers():
+    size = (0.11, 0.11, 0.14)  # a pencil cup standing
+    centroid, floor_z = on_floor("bin_H", (0.0, 0.0), size)
+    grasp = decide_grasp(box_points(centroid, size), centroid, X_WShelf, "bin_H", X_WBase)
+    p_grasp = grasp.X_WToolGrasp.translation()
+    # The palm cannot pass over a 0.14 m tall item: the tool stops 0.03 m past its front face,
+    # which is 0.055 m in front of the centroid (+x toward the opening).
+    assert p_grasp[0] == pytest.approx(centroid[0] + 0.055 - 0.03)
+    assert p_grasp[1] == pytest.approx(centroid[1])
+    assert p_grasp[2] == pytest.approx(centroid[2])  # high enough already
+    # Fingers: open 2 cm clear of each side, commanded 2 cm past each face.
+    assert grasp.finger_open_m == pytest.approx(0.11 / 2 + 0.02)
+    assert grasp.finger_closed_m == pytest.approx(0.11 / 2 - 0.02)
+    # The approach is into the bin (-x), pitched down just enough that the forearm (radius 0.04)
+    # clears the lip (0.029 m above this bin's floor) by 0.012: sin(pitch) = (0.081 - 0.07) / 0.1.
+    lip_above_floor = bin_lip_height_W("bin_H", X_WShelf) - floor_z
+    assert lip_above_floor == pytest.approx(0.029)
+    expected_pitch = np.arcsin((lip_above_floor + 0.04 + 0.012 - 0.07) / 0.10)
+    assert grasp.pitch_rad == pytest.approx(expected_pitch, abs=1e-9)
+    R = grasp.X_WToolGrasp.rotation().matrix()
+    np.testing.assert_allclose(
+        R[:, 2], [-np.cos(expected_pitch), 0.0, -np.sin(expected_pitch)], atol=1e-12
+    )
+    np.testing.assert_allclose(R[:, 1], [0.0, 1.0, 0.0], atol=1e-12)  # closing across the bin
+    # The lift takes the item's bottom 0.012 m over the lip; pre-grasp is outside the bin.
+    assert grasp.lift_m == pytest.approx(lip_above_floor + 0.012)
+    assert grasp.p_WToolAbove[2] == pytest.approx(p_grasp[2] + grasp.lift_m)
+    assert grasp.p_WToolPregrasp[0] > 0.436 + 0.04
+    assert grasp.arm == "left"  # bin_H's center is at y = 0: ties go left
+
+
+def test_flat_item_is_grasped_at_its_centroid_under_a_pitched_hand():
+    size = (0.24, 0.17, 0.03)  # the folded tee shirt lying
+    centroid, floor_z = on_floor("bin_H", (-0.04, -0.035), size)
+    grasp = decide_grasp(box_points(centroid, size), centroid, X_WShelf, "bin_H", X_WBase)
+    p_grasp = grasp.X_WToolGrasp.translation()
+    # Too low for a level hand: the tool rises until the fingertips clear the floor by 6 mm.
+    assert p_grasp[2] == pytest.approx(
+        floor_z + hand_drop_below_tool_m(grasp.pitch_rad) + 0.006, abs=1e-6
+    )
+    assert grasp.pitch_rad > np.deg2rad(20)
+    # ... and the palm then passes over the shirt, so the tool goes to the centroid's depth.
+    assert p_grasp[0] == pytest.approx(centroid[0])
+    assert grasp.finger_open_m == pytest.approx(GRIPPER_OPEN_M)  # 0.17 + 2 x 0.02 > 0.20: capped
+
+
+def test_item_wider_than_the_open_gripper_is_refused_with_its_width():
+    size = (0.10, 0.24, 0.05)
+    centroid, _ = on_floor("bin_H", (0.0, 0.0), size)
+    with pytest.raises(GraspDecisionError, match="0.240 m wide"):
+        decide_grasp(box_points(centroid, size), centroid, X_WShelf, "bin_H", X_WBase)
+
+
+def test_bad_input_names_the_bad_value():
+    with pytest.raises(ValueError, match="target_points_W"):
+        decide_grasp(np.zeros((0, 3)), np.zeros(3), X_WShelf, "bin_H", X_WBase)
+    with pytest.raises(ValueError, match="centroid_W"):
+        decide_grasp(np.zeros((3, 3)), [np.nan, 0, 0], X_WShelf, "bin_H", X_WBase)
+    with pytest.raises(ValueError, match="closing_axis"):
+        decide_grasp(
+            np.zeros((3, 3)),
+            np.zeros(3),
+            X_WShelf,
+            "bin_H",
+            X_WBase,
+            GraspConfig(closing_axis="diagonal"),
+        )
+
+
+def test_place_releases_the_item_just_above_the_totes_rim():
+    size = (0.11, 0.11, 0.14)
+    centroid, _ = on_floor("bin_H", (0.0, 0.0), size)
+    grasp = decide_grasp(box_points(centroid, size), centroid, X_WShelf, "bin_H", X_WBase)
+    p = place_tool_position_W([1.0, -0.6, 0.7], [0.3, 0.4, 0.12], grasp)
+    # Rim at 0.82; item bottom 3 cm above it; the tool holds the item 0.07 m above its bottom.
+    np.testing.assert_allclose(p, [1.0, -0.6, 0.82 + 0.03 + 0.07], atol=1e-9)

@@ -1,0 +1,145 @@
+"""Tests of the ground-truth measurement: solids, IU, centroid error, single view, success."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from shelfpick.perception.camera_model import CameraIntrinsics
+from shelfpick.perception.label_map import VoxelGrid
+from shelfpick.scenarios import measurement
+from shelfpick.scenarios.measurement import (
+    TargetTruth,
+    measure_segment,
+    measure_single_view,
+    points_inside_item,
+    points_to_mask,
+    single_view_points_W,
+)
+
+SCENARIOS = Path(__file__).parents[1] / "scenarios"
+
+
+def test_box_item_solid_is_its_box_in_its_pose():
+    # crayola_24_ct is a 0.10 x 0.075 x 0.035 box; turned 90 deg about z its long side is along y.
+    X = RigidTransform(RollPitchYaw(0, 0, np.pi / 2), [1.0, 2.0, 3.0])
+    points = np.array([[1.0, 2.0, 3.0], [1.0, 2.049, 3.0], [1.0, 2.051, 3.0], [1.04, 2.0, 3.0]])
+    inside = points_inside_item("crayola_24_ct", X, points)
+    np.testing.assert_array_equal(inside, [True, True, False, False])
+
+
+def test_cup_solid_includes_its_hollow():
+    # The pencil cup: a revolved shell r = 0.055 along body x; its solid encloses the inside.
+    inside = points_inside_item(
+        "rolodex_jumbo_pencil_cup", RigidTransform(), [[0.0, 0.0, 0.0], [0.0, 0.05, 0.0]]
+    )
+    assert inside.all()
+    assert not points_inside_item("rolodex_jumbo_pencil_cup", RigidTransform(), [[0, 0.06, 0]])[0]
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        points_inside_item("crayola_24_ct", RigidTransform(), np.zeros(3))
+
+
+def grid_and_truth():
+    # A 10 cm cube of 1 cm voxels around the origin; the truth: crayola, 10 x 7.5 x 3.5 cm, at
+    # the origin -> its box covers the voxel centers with |x| < 5, |y| < 3.75, |z| < 1.75 cm:
+    # 10 x 8 x 4 = 320 voxels (centers at +-0.5, +-1.5, ... cm).
+    grid = VoxelGrid(RigidTransform().GetAsMatrix4(), [0.1, 0.1, 0.1], 0.01)
+    truth = TargetTruth(
+        X_WItem=RigidTransform(),
+        box_size_m=np.array([0.10, 0.075, 0.035]),
+        p_WCenter=np.zeros(3),
+        item_name="crayola_24_ct",
+    )
+    centers = grid.centers_W().reshape(-1, 3)
+    in_box = np.all(np.abs(centers) < [0.05, 0.0375, 0.0175], axis=1).reshape(grid.shape)
+    return grid, truth, in_box
+
+
+def test_perfect_segment_scores_one_and_half_a_segment_scores_a_half():
+    grid, truth, in_box = grid_and_truth()
+    assert in_box.sum() == 320
+    perfect = measure_segment(grid, in_box, [0.0, 0.0, 0.0], truth)
+    assert perfect.box_iou == pytest.approx(1.0)
+    assert perfect.volume_iou == pytest.approx(1.0)  # a box item's solid is its box
+    assert perfect.centroid_error_m == pytest.approx(0.0)
+    front_half = in_box.copy()
+    front_half[:5] = False  # x < 0 removed: 160 of 320 voxels
+    half = measure_segment(grid, front_half, [0.025, 0.0, 0.0], truth)
+    assert half.box_iou == pytest.approx(0.5)
+    assert half.centroid_error_m == pytest.approx(0.025)
+    empty = measure_segment(grid, np.zeros_like(in_box), None, truth)
+    assert np.isnan(empty.box_iou) and empty.as_dict()["box_iou"] is None
+
+
+def test_single_view_baseline_sees_only_the_front_face():
+    grid, truth, _ = grid_and_truth()
+    # One view's points: the box's +x face (x = 0.05 - 1 mm) only -> one voxel layer of 8 x 4
+    # voxels: 32 of the box's 320, box IU 0.1; the centroid sits 4.9 cm in front of the center.
+    ys, zs = np.meshgrid(np.linspace(-0.035, 0.035, 8), np.linspace(-0.015, 0.015, 4))
+    points = np.column_stack([np.full(ys.size, 0.049), ys.ravel(), zs.ravel()])
+    result = measure_single_view(grid, points, truth)
+    assert points_to_mask(grid, points).sum() == 32
+    assert result.box_iou == pytest.approx(0.1)
+    assert result.centroid_error_m == pytest.approx(0.049)
+
+
+def test_single_view_points_are_the_target_pixels_in_3d_inside_the_bin():
+    # A 4 x 4 camera looking along world +z at a wall 1 m away; the left half is the target.
+    intrinsics = CameraIntrinsics(width=4, height=4, fx=4.0, fy=4.0, cx=1.5, cy=1.5)
+    depth = np.ones((4, 4), np.float32)
+    probabilities = np.zeros((4, 4, 3), np.float32)
+    probabilities[:, :, 0] = 1.0
+    probabilities[:, :2, 0], probabilities[:, :2, 2] = 0.0, 1.0
+    points = single_view_points_W(depth, probabilities, intrinsics, RigidTransform(), 2, None)
+    assert points.shape == (8, 3)
+    np.testing.assert_allclose(points[:, 2], 1.0)
+    assert np.all(points[:, 0] < 0)  # image left (u < cx) is camera -x
+
+
+@pytest.fixture(scope="module")
+def station_and_context():
+    from shelfpick.scenarios.schema import load_scenario
+    from shelfpick.systems.station import build_station
+
+    scenario = load_scenario(SCENARIOS / "paper_dumbbell.yaml")
+    scenario.camera.width, scenario.camera.height = 16, 12
+    station = build_station(scenario)
+    return station, station.diagram.CreateDefaultContext()
+
+
+def test_pick_outcome_reads_the_target_in_the_tote_and_items_off_the_shelf(station_and_context):
+    station, context = station_and_context
+    plant, plant_context = station.plant, station.plant_context(context)
+    outcome = measurement.pick_outcome(station, plant_context)
+    assert not outcome.success and not outcome.target_in_tote and outcome.items_left_shelf == []
+    target_body = station.item_body(station.target_instance_name)
+    plant.SetFreeBodyPose(plant_context, target_body, RigidTransform([1.0, -0.6, 0.745]))
+    outcome = measurement.pick_outcome(station, plant_context)
+    assert outcome.success and outcome.target_in_tote and outcome.target_at_rest
+    other = next(name for name in station.items if name != station.target_instance_name)
+    plant.SetFreeBodyPose(plant_context, station.item_body(other), RigidTransform([0.8, 0, 0.05]))
+    outcome = measurement.pick_outcome(station, plant_context)
+    assert not outcome.success and outcome.items_left_shelf == [other]
+    truth = measurement.target_truth(station, plant_context)
+    np.testing.assert_allclose(truth.p_WCenter, [1.0, -0.6, 0.745])
+    np.testing.assert_allclose(truth.box_size_m, [0.155, 0.075, 0.065])
+
+
+def test_a_target_spinning_in_place_counts_as_at_rest(station_and_context):
+    from pydrake.multibody.math import SpatialVelocity
+
+    station, _ = station_and_context
+    context = station.diagram.CreateDefaultContext()
+    plant, plant_context = station.plant, station.plant_context(context)
+    target_body = station.item_body(station.target_instance_name)
+    plant.SetFreeBodyPose(plant_context, target_body, RigidTransform([1.0, -0.6, 0.745]))
+    # Spinning about its vertical axis 2 cm off its origin: the origin moves at 0.1 m/s.
+    plant.SetFreeBodySpatialVelocity(
+        plant_context, target_body, SpatialVelocity([0, 0, 5.0], [0.1, 0, 0])
+    )
+    assert not measurement.pick_outcome(station, plant_context).target_at_rest
+    stayed = measurement.pick_outcome(station, plant_context, [1.0, -0.6, 0.747])
+    assert stayed.target_at_rest and stayed.success
+    moved = measurement.pick_outcome(station, plant_context, [1.0, -0.61, 0.745])
+    assert not moved.target_at_rest

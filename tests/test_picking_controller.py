@@ -1,0 +1,231 @@
+"""Tests of the PickingController: its modes and failure reasons alone (fixed inputs), and one
+physical pick in the station with the target's voxels fed from ground truth by the test."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from shelfpick.models.humanoid import (
+    LEFT_FINGER_JOINTS,
+    RIGHT_FINGER_JOINTS,
+    add_humanoid,
+    nominal_positions,
+)
+from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.planning.look_around import LocalizationViewsConfig, LookAroundConfig
+from shelfpick.systems.picking_controller import (
+    DROPPED,
+    GRASP_FAILED,
+    SHELF_NOT_FOUND,
+    TARGET_NOT_FOUND,
+    PickingController,
+    PickingControllerConfig,
+    PickMode,
+)
+
+STANCE = (1.15, 0.0, np.pi)
+
+
+def box_points(center, size, num=6):
+    axes = [np.linspace(-s / 2, s / 2, num) for s in size]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3) + np.asarray(center)
+
+
+def dumbbell_points():
+    box = bin_inner_box_W("bin_I", RigidTransform())
+    size = (0.075, 0.155, 0.065)
+    centroid = box.X_ShelfBin.translation() + [-0.03, 0.0, -box.half_size_m[2] + size[2] / 2]
+    return box_points(centroid, size), centroid
+
+
+class Alone:
+    """The controller alone, every input fixed by the test."""
+
+    def __init__(self, config, points_W=None, centroid_W=None, status=None):
+        from pydrake.multibody.plant import MultibodyPlant
+
+        plant = MultibodyPlant(0.0)
+        humanoid = add_humanoid(plant)
+        plant.Finalize()
+        self.plant, self.humanoid = plant, humanoid
+        self.controller = PickingController(config, plant)
+        self.simulator = Simulator(self.controller)
+        self.context = self.simulator.get_mutable_context()
+        self.q = nominal_positions(plant, humanoid, STANCE)
+        self.set_fingers("right", 0.05)
+        c = self.controller
+
+        c.GetInputPort("X_WShelf").FixValue(self.context, RigidTransform())
+        c.GetInputPort("shelf_status").FixValue(self.context, status)
+        c.GetInputPort("centroid_W").FixValue(
+            self.context, np.full(3, np.nan) if centroid_W is None else centroid_W
+        )
+        c.GetInputPort("target_points_W").FixValue(
+            self.context, np.zeros((0, 3)) if points_W is None else points_W
+        )
+        c.GetInputPort("fusion_stats").FixValue(self.context, None)
+
+    def set_fingers(self, arm, opening_m):
+        for name in {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}[arm]:
+            self.q[self.plant.GetJointByName(name).position_start()] = opening_m
+        self.controller.GetInputPort("humanoid_state").FixValue(
+            self.context, np.concatenate([self.q, np.zeros_like(self.q)])
+        )
+
+    def advance_until(self, modes, t_max):
+        memory = self.controller.memory(self.context)
+        while memory.mode not in modes and self.context.get_time() < t_max:
+            self.simulator.AdvanceTo(self.context.get_time() + 0.05)
+            memory = self.controller.memory(self.context)
+        return memory
+
+
+def no_look_config(**kwargs):
+    return PickingControllerConfig(
+        target_bin="bin_I", localize_shelf=False, look_around=None, **kwargs
+    )
+
+
+def test_no_target_voxels_fails_with_target_not_found():
+    alone = Alone(no_look_config())
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH}, 1.0)
+    assert memory.mode == PickMode.FAILED
+    assert memory.failure_reason == TARGET_NOT_FOUND
+    reason = alone.controller.GetOutputPort("failure_reason").Eval(alone.context)
+    assert reason == TARGET_NOT_FOUND
+
+
+def test_no_shelf_estimate_after_the_localization_views_is_shelf_not_found():
+    config = PickingControllerConfig(
+        target_bin="bin_I",
+        localization_views=LocalizationViewsConfig(
+            standing_heights_lowered_m=[0.1], head_pitch_offsets_deg=[-9.0, 0.0]
+        ),
+        settle_before_view_s=0.1,
+        capture_s=0.1,
+    )
+    alone = Alone(config, status=None)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.FAILED, PickMode.LOOK_AROUND}, 10.0)
+    assert memory.mode == PickMode.FAILED
+    assert memory.failure_reason == SHELF_NOT_FOUND
+    assert "2 localization views" in memory.failure_detail
+
+
+def test_look_around_visits_every_view_and_captures_each_once():
+    look = LookAroundConfig(standing_heights_lowered_m=[0.1, 0.0], head_pitch_offsets_deg=[0, 15])
+    config = PickingControllerConfig(
+        target_bin="bin_I",
+        localize_shelf=False,
+        look_around=look,
+        settle_before_view_s=0.1,
+        capture_s=0.2,
+    )
+    alone = Alone(config)
+    alone.simulator.Initialize()
+    captured = []
+    controller, context = alone.controller, alone.context
+    while controller.memory(context).mode == PickMode.LOOK_AROUND and context.get_time() < 20:
+        alone.simulator.AdvanceTo(context.get_time() + 0.02)
+        if controller.GetOutputPort("capturing").Eval(context)[0] == 1.0:
+            view = int(controller.GetOutputPort("view_index").Eval(context)[0])
+            if not captured or captured[-1] != view:
+                captured.append(view)
+    assert captured == [0, 1, 2, 3]
+    # No voxels were fed, so the plan that follows reports it.
+    memory = alone.advance_until({PickMode.FAILED}, context.get_time() + 1.0)
+    assert memory.failure_reason == TARGET_NOT_FOUND
+    assert controller.GetOutputPort("view_index").Eval(context)[0] == -1
+
+
+@pytest.fixture(scope="module")
+def planned():
+    """A controller that has planned the dumbbell pick (IK takes about a second)."""
+    return dumbbell_points()
+
+
+def test_fingers_closing_on_nothing_is_grasp_failed(planned):
+    points, centroid = planned
+    alone = Alone(no_look_config(), points, centroid)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    assert memory.arm == "right"  # bin_I is on the robot's right
+    alone.set_fingers("right", 0.001)  # the robot feels its fingers fully closed
+    memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 20.0)
+    assert memory.failure_reason == GRASP_FAILED
+
+
+def test_fingers_closing_while_carrying_is_dropped(planned):
+    points, centroid = planned
+    alone = Alone(no_look_config(), points, centroid)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
+    alone.set_fingers("right", 0.075)  # holding the 0.155 m dumbbell
+    memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 20.0)
+    assert memory.mode == PickMode.LIFT
+    assert memory.grip_gap_m == pytest.approx(0.15)
+    # The command squeezes: 2 cm past each face.
+    command = alone.controller.GetOutputPort("gripper_command").Eval(alone.context)[0]
+    assert command == pytest.approx(memory.plan.grasp.finger_closed_m)
+    alone.set_fingers("right", 0.06)  # the gap closes by 3 cm: the item slipped out
+    memory = alone.advance_until({PickMode.FAILED, PickMode.DONE}, 30.0)
+    assert memory.failure_reason == DROPPED
+    assert "150.0 to 120.0 mm" in memory.failure_detail
+
+
+@pytest.mark.slow
+def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
+    """The station's physics: contact and friction only. The TEST feeds the true voxels."""
+    from shelfpick.scenarios.schema import load_scenario
+    from shelfpick.systems.station import build_station
+
+    scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "paper_dumbbell.yaml")
+    scenario.camera.width, scenario.camera.height = 32, 24
+    station = build_station(scenario)
+    builder = DiagramBuilder()
+    station_system = builder.AddSystem(station.diagram)
+    place = scenario.ordered_place
+    controller = builder.AddSystem(
+        PickingController(
+            no_look_config(
+                p_WToteBottom_m=list(place.p_WToteBottom_m), tote_size_m=list(place.size_m)
+            )
+        )
+    )
+    builder.Connect(
+        station_system.GetOutputPort("humanoid_state"), controller.GetInputPort("humanoid_state")
+    )
+    builder.Connect(
+        controller.GetOutputPort("humanoid_desired_state"),
+        station_system.GetInputPort("humanoid_desired_state"),
+    )
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    controller_context = controller.GetMyContextFromRoot(context)
+    points, centroid = dumbbell_points()
+    controller.GetInputPort("X_WShelf").FixValue(controller_context, RigidTransform())
+    controller.GetInputPort("shelf_status").FixValue(controller_context, None)
+    controller.GetInputPort("centroid_W").FixValue(controller_context, centroid)
+    controller.GetInputPort("target_points_W").FixValue(controller_context, points)
+    controller.GetInputPort("fusion_stats").FixValue(controller_context, None)
+    simulator.Initialize()
+    while controller.memory(controller_context).mode not in (PickMode.DONE, PickMode.FAILED):
+        simulator.AdvanceTo(context.get_time() + 0.5)
+        assert context.get_time() < 40
+    memory = controller.memory(controller_context)
+    assert memory.mode == PickMode.DONE, memory.failure_detail
+    simulator.AdvanceTo(context.get_time() + 1.0)
+    plant_context = station.plant_context(context)
+    p = station.plant.EvalBodyPoseInWorld(
+        plant_context, station.item_body(station.target_instance_name)
+    ).translation()
+    inner_half = np.array(place.size_m[:2]) / 2 - place.wall_thickness_m
+    assert np.all(np.abs(p[:2] - np.array(place.p_WToteBottom_m[:2])) < inner_half)
+    assert place.p_WToteBottom_m[2] < p[2] < place.p_WToteBottom_m[2] + place.size_m[2]
