@@ -101,8 +101,9 @@ def _fmt(value, scale: float = 1.0) -> str:
 
 
 def target_segment_mask(label_map, target_label: int, complete: bool) -> np.ndarray:
-    """The target's voxels: its occupied shell without specks (26-connected components smaller
-    than a tenth of the largest), and with ``complete`` the shell's solid.
+    """The target's voxels: its occupied shell without specks (pieces, 26-connected within two
+    voxels, holding less than a tenth of the largest piece's voxels), and with ``complete`` the
+    shell's solid.
 
     The solid: the voxels of the shell's bounding box in the grid (= bin) axes, extended down to
     the bin floor (an item rests on what is under it), that no view carved free and that no other
@@ -123,11 +124,15 @@ def target_segment_mask(label_map, target_label: int, complete: bool) -> np.ndar
     shell = label_map.occupied_mask(target_label)
     if not shell.any():
         return shell
-    components, count = scipy.ndimage.label(shell, structure=np.ones((3, 3, 3), dtype=bool))
+    # Components of the shell grown by two voxels, so that a segmenter's holes do not split one
+    # item into pieces; pieces much smaller than the largest are specks (mislabelled pixels).
+    cube = np.ones((3, 3, 3), dtype=bool)
+    grown = scipy.ndimage.binary_dilation(shell, structure=cube, iterations=2)
+    components, count = scipy.ndimage.label(grown, structure=cube)
     if count > 1:
-        sizes = np.bincount(components.reshape(-1))[1:]
+        sizes = np.bincount(components[shell])[1:]
         keep = np.flatnonzero(sizes >= 0.1 * sizes.max()) + 1
-        shell = np.isin(components, keep)
+        shell = shell & np.isin(components, keep)
     if not complete:
         return shell
     ijk = np.nonzero(shell)
