@@ -608,8 +608,12 @@ class LabelOccupancyMap:
     # Save / load.
 
     def save(self, path) -> None:
-        """Writes the map and its settings to one ``.npz`` file (uncompressed, exact)."""
-        np.savez(
+        """Writes the map and its settings to one ``.npz`` file (zip-compressed, exact).
+
+        Compressed because a bin's map is mostly prior and unobserved voxels: a 40-label 5 mm
+        map is ~57 MB raw and a small fraction of that compressed; loading is unchanged.
+        """
+        np.savez_compressed(
             Path(path),
             format_version=np.array(_FILE_FORMAT_VERSION),
             config_json=np.array(json.dumps(dataclasses.asdict(self.config))),

@@ -44,8 +44,17 @@ class Subcommand:
 SUBCOMMANDS: list[Subcommand] = [
     Subcommand(
         name="run",
-        help="simulate a scenario: settle the bin, look at it, save meshcat.html, views.png, "
-        "result.json",
+        help="run a scenario end to end: localize the shelf, look around the bin, fuse the map, "
+        "reach, grasp and place; saves result.json, map.npz, views.csv, iou_vs_time.png, "
+        "meshcat.html",
+        module="shelfpick.scenarios.pick_runner",
+        add_arguments="add_pick_arguments",
+        handler="pick_command",
+    ),
+    Subcommand(
+        name="look",
+        help="build a scenario's world only: settle the bin, look at it with the head camera, "
+        "save meshcat.html, views.png, result.json",
         module="shelfpick.scenarios.runner",
         add_arguments="add_run_arguments",
         handler="run_command",

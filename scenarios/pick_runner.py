@@ -37,7 +37,7 @@ STEP_S = 0.05
 MIN_SETTLE_AFTER_DONE_S = 1.0
 MAX_SETTLE_AFTER_DONE_S = 5.0
 REST_WINDOW_S = 0.5
-SEGMENTERS = ("auto", "fcn", "oracle")
+SEGMENTERS = ("fcn", "oracle")
 
 
 def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,9 +54,9 @@ def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--segmenter",
         choices=SEGMENTERS,
-        default="auto",
-        help="fcn: the trained FCN; oracle: the renderer's labels at 90%% (a measurement "
-        "stand-in); auto: fcn when a checkpoint exists, else oracle",
+        default="fcn",
+        help="fcn (default): the trained FCN; oracle: the renderer's ground-truth labels at 90%% "
+        "(a measurement stand-in that peeks: never the default)",
     )
     parser.add_argument(
         "--checkpoint", type=Path, default=None, help="FCN checkpoint (default: the shipped one)"
@@ -224,15 +224,24 @@ class PickSystems:
 
 
 def resolve_segmenter(segmenter: str, checkpoint: Path | None) -> str:
-    """Returns ``"fcn"`` or ``"oracle"`` for the requested kind (``auto`` looks for weights)."""
+    """Checks the requested segmenter and returns it (``"fcn"`` or ``"oracle"``).
+
+    The oracle reads the renderer's labels, so it is only ever used when asked for by name; the
+    FCN needs its checkpoint, and a missing one is an error naming the file, never a silent
+    fallback to ground truth.
+    """
     if segmenter not in SEGMENTERS:
         raise ValueError(f"segmenter must be one of {SEGMENTERS}, got {segmenter!r}")
-    if segmenter != "auto":
-        return segmenter
-    from shelfpick.perception.segmenter import DEFAULT_CHECKPOINT
+    if segmenter == "fcn":
+        from shelfpick.perception.segmenter import DEFAULT_CHECKPOINT
 
-    path = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
-    return "fcn" if path.exists() else "oracle"
+        path = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"FCN checkpoint {str(path)!r} does not exist (train one with `shelfpick train`, "
+                "or pass --checkpoint)"
+            )
+    return segmenter
 
 
 def controller_config_for(scenario: Scenario):
@@ -257,7 +266,7 @@ def controller_config_for(scenario: Scenario):
 def build_pick_diagram(
     scenario: Scenario,
     meshcat=None,
-    segmenter: str = "auto",
+    segmenter: str = "fcn",
     checkpoint: Path | None = None,
     camera_timing: bool = True,
     localizer_period_s: float = 0.5,
@@ -268,7 +277,7 @@ def build_pick_diagram(
     Args:
         scenario: The scenario.
         meshcat: When given, the station and the map visualizer draw into it.
-        segmenter: ``fcn``, ``oracle`` or ``auto`` (see :func:`resolve_segmenter`).
+        segmenter: ``fcn`` or ``oracle`` (see :func:`resolve_segmenter`).
         checkpoint: The FCN checkpoint (None: the shipped default).
         camera_timing: Model the sensor's RGB/depth capture offset (``RgbdTimingModel``).
         localizer_period_s: How often the shelf localizer looks for the board and holds its
@@ -398,7 +407,7 @@ def run_pick(
     scenario: Scenario,
     output_dir: Path,
     use_meshcat: bool = True,
-    segmenter: str = "auto",
+    segmenter: str = "fcn",
     checkpoint: Path | None = None,
     scenario_file: str = "",
     max_sim_time_s: float = 120.0,

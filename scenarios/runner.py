@@ -1,4 +1,4 @@
-"""``shelfpick run``: simulate a scenario end to end and save what happened.
+"""``shelfpick look``: build a scenario's world, let the bin settle, look at it, save what happened.
 
 The run loads the scenario, builds the station, holds the humanoid in its nominal posture with the
 head aimed at the target bin while the items settle (``settle_time_s`` of simulated time), renders
@@ -74,7 +74,7 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Handles ``shelfpick run``; returns the exit code."""
+    """Handles ``shelfpick look``; returns the exit code."""
     scenario_path = Path(args.scenario) if args.scenario else default_scenario_path()
     scenario = load_scenario(scenario_path)
     output_dir = Path(args.out) if args.out is not None else Path(scenario.output_dir)
@@ -86,7 +86,7 @@ def run_command(args: argparse.Namespace) -> int:
     )
     status = "all items rest in their bins" if result.all_items_in_bins else "ITEMS LEFT BINS"
     print(
-        f"shelfpick run: {result.scenario}: {status}; target {result.target_item} "
+        f"shelfpick look: {result.scenario}: {status}; target {result.target_item} "
         f"({result.target_pixel_count} px) -> {output_dir}"
     )
     return 0

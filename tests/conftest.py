@@ -1,4 +1,4 @@
-"""Shared fixtures: one small ``shelfpick run`` whose outputs several test files inspect."""
+"""Shared fixtures: one small ``shelfpick look`` whose outputs several test files inspect."""
 
 import subprocess
 import sys
@@ -39,7 +39,7 @@ def shelfpick_argv() -> list[str]:
 
 @pytest.fixture(scope="session")
 def small_run(tmp_path_factory) -> dict:
-    """Runs ``shelfpick run`` once on a small copy of the default scenario.
+    """Runs ``shelfpick look`` once on a small copy of the default scenario.
 
     Returns:
         ``{"out": output dir, "scenario": scenario path, "completed": CompletedProcess}``.
@@ -49,7 +49,7 @@ def small_run(tmp_path_factory) -> dict:
     scenario_path.write_text(small_scenario_text())
     out = directory / "out"
     completed = subprocess.run(
-        [*_shelfpick_command(), "run", str(scenario_path), "--out", str(out)],
+        [*_shelfpick_command(), "look", str(scenario_path), "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=600,

@@ -90,10 +90,10 @@ def test_run_writes_meshcat_views_and_result(small_run):
     assert 1.1 < X_WC[2, 3] < 1.6  # the head camera is at head height
     for key in ("build_station", "settle_simulation", "render", "total"):
         assert result["timings_s"][key] >= 0
-    assert "shelfpick run: default" in completed.stdout
+    assert "shelfpick look: default" in completed.stdout
 
 
-def test_run_without_meshcat_writes_views_and_result(tmp_path, capsys):
+def test_look_without_meshcat_writes_views_and_result(tmp_path, capsys):
     text = default_scenario_path().read_text()
     for old, new in (
         ("  width: 640", "  width: 160"),
@@ -104,7 +104,7 @@ def test_run_without_meshcat_writes_views_and_result(tmp_path, capsys):
     scenario = tmp_path / "tiny.yaml"
     scenario.write_text(text)
     out = tmp_path / "out"
-    assert main(["run", str(scenario), "--out", str(out), "--no-meshcat"]) == 0
+    assert main(["look", str(scenario), "--out", str(out), "--no-meshcat"]) == 0
     assert sorted(path.name for path in out.iterdir()) == ["result.json", "views.png"]
     result = json.loads((out / "result.json").read_text())
     assert result["files"] == ["views.png", "result.json"]

@@ -58,6 +58,12 @@ def test_segmenter_choice_is_checked():
         resolve_segmenter("cnn", None)
 
 
+def test_missing_fcn_checkpoint_is_an_error_not_an_oracle_fallback(tmp_path):
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        resolve_segmenter("fcn", missing)
+
+
 def test_run_arguments_parse_with_their_defaults():
     import argparse
 
