@@ -170,10 +170,10 @@ def run_eval(args: argparse.Namespace) -> int:
     """Prints the metrics table and optionally writes the JSON."""
     metrics = evaluate_checkpoint(args.data, args.checkpoint, args.split, args.max_images,
                                   args.num_threads, progress=not args.no_progress)
-    print(format_metrics_table(metrics))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(metrics, indent=1) + "\n")
+    print(format_metrics_table(metrics))
     return 0
 
 

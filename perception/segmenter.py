@@ -6,9 +6,9 @@ probabilities for an ``(H, W, 3)`` uint8 frame of any size.
 
 Scale: an FCN works at any size, but it learned items at the training images' scale. With
 ``inference_scale=None`` (default) the frame is resized so its width equals the training image
-width (a 640x480 head-camera frame becomes 320x240 for a network trained at 320x240), the network
-runs there, and the logits are upsampled bilinearly back to H x W before the softmax. Pass a float
-to force a scale (1.0 = run at the input resolution).
+width (a 640x480 head-camera frame becomes 320x240 for a network trained at 320x240, area
+interpolation), the network and its softmax run there, and the probabilities are upsampled
+bilinearly back to H x W. Pass a float to force a scale (1.0 = run at the input resolution).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from shelfpick.models.catalog import NUM_CLASSES
 from shelfpick.perception.fcn import create_model
@@ -147,13 +146,19 @@ class Segmenter:
             with torch.inference_mode():
                 x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float()
                 logits = self.model(x / 255.0)
-                if (net_w, net_h) != (width, height):
-                    logits = F.interpolate(logits, size=(height, width), mode="bilinear",
-                                           align_corners=False)
                 probabilities = torch.softmax(logits[0], dim=0).permute(1, 2, 0).contiguous()
         finally:
             torch.set_num_threads(previous_threads)
-        return probabilities.numpy()
+        probabilities = probabilities.numpy()
+        if (net_w, net_h) != (width, height):
+            # Bilinear weights are convex, so upsampled probabilities still sum to 1; doing it on
+            # the (H, W, C) array with OpenCV is ~3x faster than interpolating logits in torch.
+            probabilities = cv2.resize(probabilities, (width, height),
+                                       interpolation=cv2.INTER_LINEAR)
+            if probabilities.ndim == 2:  # OpenCV drops a single channel axis
+                probabilities = probabilities[:, :, None]
+            probabilities /= probabilities.sum(axis=2, keepdims=True)
+        return probabilities
 
     def predict_labels(self, rgb: np.ndarray) -> np.ndarray:
         """Returns the (H, W) uint8 most probable label per pixel."""
