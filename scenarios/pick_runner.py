@@ -459,6 +459,7 @@ def run_pick(
     revision_at_view_start = 0.0
     last_view = -1
     was_capturing = False
+    first_view_images = None
     current_measure = measurement.SegmentMeasures(float("nan"), float("nan"), float("nan"))
     mode_times: dict[str, float] = {}
     tick = time.perf_counter()
@@ -496,6 +497,8 @@ def run_pick(
             last_view = view
         capturing = controller.GetOutputPort("capturing").Eval(ctx(controller))[0] == 1.0
         if capturing and not was_capturing:
+            if first_view_images is None:
+                first_view_images = _head_camera_images(station, context)
             truth = measurement.target_truth(station, plant_context)
             measures = _measure_map(systems, context, truth)
             baseline = _single_view_baseline(systems, context, truth, clip_box_true_bin)
@@ -547,6 +550,15 @@ def run_pick(
         files.append("map.npz")
     _write_views_csv(output_dir / "views.csv", views)
     files.append("views.csv")
+    if first_view_images is not None:
+        from shelfpick.scenarios.runner import save_views_png
+
+        save_views_png(
+            output_dir / "views.png",
+            *first_view_images,
+            title=f"{scenario.name}: the head camera at the first look-around view",
+        )
+        files.append("views.png")
     _plot_iou_vs_time(output_dir / "iou_vs_time.png", samples, views, scenario)
     files.append("iou_vs_time.png")
     if recording:
@@ -590,6 +602,20 @@ def run_pick(
     }
     (output_dir / "result.json").write_text(json.dumps(_jsonable(result), indent=2))
     return result
+
+
+def _head_camera_images(station, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The head camera's color (RGB), catalog labels and depth now (for ``views.png`` only)."""
+    station_context = station.diagram.GetMyContextFromRoot(context)
+
+    def image(name):
+        return np.array(station.diagram.GetOutputPort(name).Eval(station_context).data, copy=True)
+
+    return (
+        image("color_image")[:, :, :3],
+        image("catalog_label_image")[:, :, 0],
+        image("depth_image")[:, :, 0],
+    )
 
 
 _VIEW_KEYS = ("t", "camera_speed", "fused", "box_iou", "volume_iou", "centroid_error_m")

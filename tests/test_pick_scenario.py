@@ -23,7 +23,7 @@ def test_dumbbell_pick_end_to_end_writes_a_successful_measured_result(tmp_path):
     scenario.camera.width, scenario.camera.height = 320, 240
     run_pick(scenario, tmp_path, use_meshcat=False, segmenter="oracle", show_progress=False)
     result = json.loads((tmp_path / "result.json").read_text())
-    for name in ("map.npz", "views.csv", "iou_vs_time.png"):
+    for name in ("map.npz", "views.csv", "views.png", "iou_vs_time.png"):
         assert (tmp_path / name).stat().st_size > 0, name
 
     assert result["success"], (result["failure_reason"], result["failure_detail"])
