@@ -88,7 +88,7 @@ def test_shipped_default_checkpoint_loads_and_segments_a_full_frame():
 
 
 @pytest.mark.xfail(strict=True, reason="acceptance goal not met yet: shipped FCN-8s reaches mean "
-                   "IU ~0.53 on validation (goal 0.60); see MODEL_CARD.md. Remove this mark when "
+                   "IU 0.54 on validation (goal 0.60); see MODEL_CARD.md. Remove this mark when "
                    "a longer-trained checkpoint is shipped.")
 def test_shipped_default_checkpoint_meets_the_mean_iu_goal():
     segmenter = Segmenter()
