@@ -45,8 +45,8 @@ SUBCOMMANDS: list[Subcommand] = [
     Subcommand(
         name="run",
         help="run a scenario end to end: localize the shelf, look around the bin, fuse the map, "
-        "reach, grasp and place; saves result.json, map.npz, views.csv, iou_vs_time.png, "
-        "meshcat.html",
+        "reach, grasp and place; saves result.json, map.npz, views.csv, views.png, "
+        "iou_vs_time.png, meshcat.html",
         module="shelfpick.scenarios.pick_runner",
         add_arguments="add_pick_arguments",
         handler="pick_command",

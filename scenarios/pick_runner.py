@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shelfpick.scenarios.schema import Scenario, default_scenario_path, load_scenario
+from shelfpick.scenarios.schema import Scenario
 
 STEP_S = 0.05
 MIN_SETTLE_AFTER_DONE_S = 1.0
@@ -42,15 +42,9 @@ SEGMENTERS = ("fcn", "oracle")
 
 def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``run`` subcommand's arguments (end-to-end pick)."""
-    parser.add_argument(
-        "scenario",
-        nargs="?",
-        default=None,
-        metavar="SCENARIO.yaml",
-        help="the scenario file (default: the packaged default scenario)",
-    )
-    parser.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory")
-    parser.add_argument("--no-meshcat", action="store_true", help="no Meshcat (no meshcat.html)")
+    from shelfpick.scenarios.runner import add_run_arguments
+
+    add_run_arguments(parser)
     parser.add_argument(
         "--segmenter",
         choices=SEGMENTERS,
@@ -68,9 +62,9 @@ def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
 
 def pick_command(args: argparse.Namespace) -> int:
     """Handles ``shelfpick run``; returns 0 on a successful pick, 1 otherwise."""
-    scenario_path = Path(args.scenario) if args.scenario else default_scenario_path()
-    scenario = load_scenario(scenario_path)
-    output_dir = Path(args.out) if args.out is not None else Path(scenario.output_dir)
+    from shelfpick.scenarios.runner import scenario_from_args
+
+    scenario_path, scenario, output_dir = scenario_from_args(args)
     result = run_pick(
         scenario,
         output_dir,

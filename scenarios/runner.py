@@ -51,7 +51,7 @@ class RunResult:
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """Adds the ``run`` subcommand's arguments."""
+    """Adds the arguments ``look`` and ``run`` share: SCENARIO, --out, --no-meshcat."""
     parser.add_argument(
         "scenario",
         nargs="?",
@@ -73,11 +73,22 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def run_command(args: argparse.Namespace) -> int:
-    """Handles ``shelfpick look``; returns the exit code."""
+def scenario_from_args(args: argparse.Namespace) -> tuple[Path, Scenario, Path]:
+    """Loads the scenario named by :func:`add_run_arguments`' arguments.
+
+    Returns:
+        ``(scenario_path, scenario, output_dir)``: the packaged default scenario when none was
+        given, and ``--out`` or else the scenario's ``output_dir``.
+    """
     scenario_path = Path(args.scenario) if args.scenario else default_scenario_path()
     scenario = load_scenario(scenario_path)
     output_dir = Path(args.out) if args.out is not None else Path(scenario.output_dir)
+    return scenario_path, scenario, output_dir
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Handles ``shelfpick look``; returns the exit code."""
+    scenario_path, scenario, output_dir = scenario_from_args(args)
     result = run_scenario(
         scenario,
         output_dir,
