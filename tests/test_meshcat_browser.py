@@ -17,6 +17,8 @@ CHROMIUM_CANDIDATES = ("/usr/bin/chromium", "chromium", "chromium-browser", "goo
 WINDOW_SIZE = (1024, 768)
 # Pixels whose color changes by more than this (max over channels, 0..255) count as changed.
 CHANGED_THRESHOLD = 24
+SCREENSHOT_TRIES = 3
+SCREENSHOT_TIMEOUT_S = 90
 
 
 def _find_chromium() -> str | None:
@@ -30,24 +32,38 @@ def _find_chromium() -> str | None:
 def _screenshot(chromium: str, html: Path, png: Path, user_data_dir: Path) -> np.ndarray:
     from PIL import Image
 
-    command = [
-        chromium,
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={user_data_dir}",
-        f"--window-size={WINDOW_SIZE[0]},{WINDOW_SIZE[1]}",
-        "--virtual-time-budget=15000",
-        f"--screenshot={png}",
-        html.resolve().as_uri(),
-    ]
-    completed = subprocess.run(command, capture_output=True, text=True, timeout=180)
-    assert png.is_file(), f"chromium wrote no screenshot:\n{completed.stderr[-2000:]}"
+    def command(profile: Path) -> list[str]:
+        return [
+            chromium,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={profile}",
+            f"--window-size={WINDOW_SIZE[0]},{WINDOW_SIZE[1]}",
+            "--virtual-time-budget=15000",
+            f"--screenshot={png}",
+            html.resolve().as_uri(),
+        ]
+    # Headless Chromium now and then never exits after --virtual-time-budget (seen once in ~10
+    # runs here): a hung run is killed, and retried with a fresh profile when it wrote nothing.
+    stderr = ""
+    for attempt in range(SCREENSHOT_TRIES):
+        profile = user_data_dir.with_name(f"{user_data_dir.name}_{attempt}")
+        try:
+            completed = subprocess.run(
+                command(profile), capture_output=True, text=True, timeout=SCREENSHOT_TIMEOUT_S
+            )
+            stderr = completed.stderr
+        except subprocess.TimeoutExpired as error:
+            stderr = f"attempt {attempt + 1} timed out after {error.timeout} s"
+        if png.is_file():
+            break
+    assert png.is_file(), f"chromium wrote no screenshot:\n{stderr[-2000:]}"
     return np.asarray(Image.open(png).convert("RGB")).astype(np.int16)
 
 
