@@ -127,6 +127,23 @@ class CameraIntrinsics:
         )
 
     @staticmethod
+    def coerce(intrinsics) -> CameraIntrinsics:
+        """Returns ``intrinsics`` as CameraIntrinsics, converting a Drake ``CameraInfo``.
+
+        Raises:
+            ValueError: naming the value when it is neither.
+        """
+        from pydrake.systems.sensors import CameraInfo
+
+        if isinstance(intrinsics, CameraInfo):
+            return CameraIntrinsics.from_camera_info(intrinsics)
+        if not isinstance(intrinsics, CameraIntrinsics):
+            raise ValueError(
+                f"intrinsics must be a CameraIntrinsics or CameraInfo, got {intrinsics!r}"
+            )
+        return intrinsics
+
+    @staticmethod
     def from_camera_info(camera_info) -> CameraIntrinsics:
         """Converts a ``pydrake.systems.sensors.CameraInfo``."""
         return CameraIntrinsics(

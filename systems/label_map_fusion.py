@@ -160,12 +160,7 @@ class LabelMapFusion(LeafSystem):
         config: LabelMapFusionConfig | None = None,
     ):
         super().__init__()
-        if isinstance(intrinsics, CameraInfo):
-            intrinsics = CameraIntrinsics.from_camera_info(intrinsics)
-        if not isinstance(intrinsics, CameraIntrinsics):
-            raise ValueError(
-                f"intrinsics must be a CameraIntrinsics or CameraInfo, got {intrinsics!r}"
-            )
+        intrinsics = CameraIntrinsics.coerce(intrinsics)
         self._intrinsics = intrinsics
         self._config = copy.deepcopy(config) if config is not None else LabelMapFusionConfig()
         self._config.validate()

@@ -158,8 +158,7 @@ def add_perception(
     """
     config = config if config is not None else PerceptionConfig()
     config.validate()
-    if isinstance(intrinsics, CameraInfo):
-        intrinsics = CameraIntrinsics.from_camera_info(intrinsics)
+    intrinsics = CameraIntrinsics.coerce(intrinsics)
 
     color, depth, X_WC = source.color_image, source.depth_image, source.X_WC
     label = source.label_image

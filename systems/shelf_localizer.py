@@ -87,12 +87,7 @@ class ShelfLocalizer(LeafSystem):
         update_period_s: float | None = 1.0 / 30.0,
     ):
         super().__init__()
-        if isinstance(intrinsics, CameraInfo):
-            intrinsics = CameraIntrinsics.from_camera_info(intrinsics)
-        if not isinstance(intrinsics, CameraIntrinsics):
-            raise ValueError(
-                f"intrinsics must be a CameraIntrinsics or CameraInfo, got {intrinsics!r}"
-            )
+        intrinsics = CameraIntrinsics.coerce(intrinsics)
         if target_bin is not None and target_bin not in BIN_NAMES:
             raise ValueError(f"target_bin {target_bin!r} is not one of {', '.join(BIN_NAMES)}")
         if update_period_s is not None and not (
