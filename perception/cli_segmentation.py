@@ -52,7 +52,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     from shelfpick.perception.train import TrainConfig
 
     defaults = TrainConfig()
-    parser.add_argument("--data", required=True, help="dataset directory")
+    parser.add_argument("--data", required=True, nargs="+", metavar="DIR",
+                        help="dataset directory; several are concatenated (their splits joined)")
     parser.add_argument("--out", required=True, help="output directory for checkpoints and logs")
     parser.add_argument("--model", default=defaults.model, choices=model_names())
     parser.add_argument("--width", type=float, default=DEFAULT_WIDTH,
@@ -84,7 +85,8 @@ def run_train(args: argparse.Namespace) -> int:
     from shelfpick.perception.train import TrainConfig, train
 
     config = TrainConfig(
-        data_dir=args.data, out_dir=args.out, model=args.model, width=args.width,
+        data_dir=args.data[0], extra_data_dirs=list(args.data[1:]), out_dir=args.out,
+        model=args.model, width=args.width,
         fc6_kernel_size=args.fc6_kernel_size, batch_norm=not args.no_batch_norm,
         dropout=args.dropout, iters=args.iters, batch_size=args.batch_size,
         crop_size=None if args.no_crop else tuple(args.crop), lr=args.lr,

@@ -24,9 +24,10 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.nn.functional as F
-from torch.utils.data import DataLoader
+from torch.utils.data import ConcatDataset, DataLoader, Dataset
 from tqdm import tqdm
 
 from shelfpick.models.catalog import NUM_CLASSES, label_names
@@ -43,6 +44,8 @@ class TrainConfig:
 
     Attributes:
         data_dir: Dataset directory (see :mod:`shelfpick.perception.dataset`).
+        extra_data_dirs: Further dataset directories (e.g. rendered with other seeds) whose train
+            and val splits are concatenated with ``data_dir``'s; all must share one image size.
         out_dir: Where checkpoints, logs and the learning curve go.
         model: ``fcn32s`` or ``fcn8s``.
         width: Channel-width multiplier (1.0 = VGG16).
@@ -68,6 +71,7 @@ class TrainConfig:
     """
 
     data_dir: str = ""
+    extra_data_dirs: list[str] = dataclasses.field(default_factory=list)
     out_dir: str = ""
     model: str = "fcn8s"
     width: float = DEFAULT_WIDTH
@@ -127,7 +131,7 @@ def model_config(config: TrainConfig, image_size: tuple[int, int]) -> dict:
     return record
 
 
-def evaluate(model: torch.nn.Module, dataset: SegmentationDataset, num_classes: int,
+def evaluate(model: torch.nn.Module, dataset: Dataset, num_classes: int,
              batch_size: int = 4, max_images: int = 0) -> dict:
     """Returns loss, pixel accuracy, mean IU and per-class IU of ``model`` over ``dataset``."""
     was_training = model.training
@@ -136,9 +140,11 @@ def evaluate(model: torch.nn.Module, dataset: SegmentationDataset, num_classes: 
     total_loss = 0.0
     total_pixels = 0
     count = len(dataset) if max_images <= 0 else min(max_images, len(dataset))
+    # Evenly spaced, so a capped validation still covers every concatenated dataset.
+    positions = np.linspace(0, len(dataset) - 1, count).round().astype(int) if count else []
     with torch.inference_mode():
         for start in range(0, count, batch_size):
-            items = [dataset[i] for i in range(start, min(start + batch_size, count))]
+            items = [dataset[int(i)] for i in positions[start:start + batch_size]]
             rgb = torch.stack([item[0] for item in items])
             label = torch.stack([item[1] for item in items])
             logits = model(rgb)
@@ -217,6 +223,19 @@ def _load_initial_weights(config: TrainConfig, model: torch.nn.Module,
         optimizer.load_state_dict(initial["optimizer_state"])
 
 
+def _concatenated_split(data_dirs: list[str], split: str, augment: AugmentConfig | None = None,
+                        seed: int = 0) -> ConcatDataset:
+    """One split of several datasets, end to end; raises ValueError if their image sizes differ."""
+    parts = [SegmentationDataset(root, split, augment=augment, seed=seed + position)
+             for position, root in enumerate(data_dirs)]
+    sizes = {(p.header["image_size"]["width"], p.header["image_size"]["height"]) for p in parts}
+    if len(sizes) > 1:
+        raise ValueError(
+            f"datasets {', '.join(data_dirs)} have different image sizes {sorted(sizes)}; "
+            f"render them at one size")
+    return ConcatDataset(parts)
+
+
 def train(config: TrainConfig, progress: bool = True) -> dict:
     """Runs training; returns ``{"best_checkpoint", "last_checkpoint", "best_val", ...}``.
 
@@ -239,21 +258,25 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
         LOGGER.info(message)
 
     augment = AugmentConfig(crop_size=tuple(config.crop_size) if config.crop_size else None)
-    train_set = SegmentationDataset(config.data_dir, "train", augment=augment, seed=config.seed)
-    val_set = SegmentationDataset(config.data_dir, "val")
-    train_eval_set = SegmentationDataset(config.data_dir, "train")
+    data_dirs = [config.data_dir, *config.extra_data_dirs]
+    data_names = ", ".join(data_dirs)
+    train_set = _concatenated_split(data_dirs, "train", augment=augment, seed=config.seed)
+    val_set = _concatenated_split(data_dirs, "val")
+    train_eval_set = _concatenated_split(data_dirs, "train")
     if len(train_set) < config.batch_size:
         raise ValueError(
-            f"the train split of {config.data_dir} has {len(train_set)} samples, fewer than "
+            f"the train split of {data_names} has {len(train_set)} samples, fewer than "
             f"batch_size {config.batch_size}"
         )
     if len(val_set) == 0:
-        raise ValueError(f"the val split of {config.data_dir} is empty")
-    header = train_set.header
+        raise ValueError(f"the val split of {data_names} is empty")
+    headers = [part.header for part in train_set.datasets]
+    header = headers[0]
     image_size = (header["image_size"]["width"], header["image_size"]["height"])
     record = model_config(config, image_size)
     record["dataset_seed"] = header.get("seed")
-    record["dataset_num_samples"] = header.get("num_samples")
+    record["dataset_num_samples"] = sum(h.get("num_samples") or 0 for h in headers)
+    record["dataset_seeds"] = [h.get("seed") for h in headers]
 
     model = create_model(config.model, num_classes=config.num_classes, width=config.width,
                          fc6_kernel_size=config.fc6_kernel_size, batch_norm=config.batch_norm,
@@ -267,7 +290,7 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
                         num_workers=0, generator=torch.Generator().manual_seed(config.seed))
     revision = git_revision()
     log(f"train {config.model} width {config.width}: {len(train_set)} train / {len(val_set)} val "
-        f"images of {image_size[0]}x{image_size[1]} from {config.data_dir}; "
+        f"images of {image_size[0]}x{image_size[1]} from {data_names}; "
         f"{sum(p.numel() for p in trainable)} parameters; config {json.dumps(record)}")
 
     history: list[dict] = []

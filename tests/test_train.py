@@ -44,3 +44,27 @@ def test_bad_config_names_the_field(tmp_path):
     with pytest.raises(FileNotFoundError, match="meta.json"):
         train(TrainConfig(data_dir=str(tmp_path / "none"), out_dir=str(tmp_path / "o")),
               progress=False)
+
+
+def test_several_datasets_are_concatenated(tmp_path):
+    write_toy_dataset(tmp_path / "a", 10, image_size=(48, 40), num_classes=5)
+    write_toy_dataset(tmp_path / "b", 15, image_size=(48, 40), num_classes=5)
+    config = TrainConfig(data_dir=str(tmp_path / "a"), extra_data_dirs=[str(tmp_path / "b")],
+                         out_dir=str(tmp_path / "run"), model="fcn8s", width=0.125, iters=4,
+                         batch_size=4, crop_size=(32, 32), val_every=4, seed=0)
+    train(config, progress=False)
+    checkpoint = torch.load(tmp_path / "run" / "best.pt", weights_only=True)
+    assert checkpoint["config"]["dataset_num_samples"] == 25
+    assert len(checkpoint["config"]["dataset_seeds"]) == 2
+    log = (tmp_path / "run" / "train.log").read_text()
+    assert f"from {tmp_path / 'a'}, {tmp_path / 'b'}" in log
+
+
+def test_datasets_of_different_image_sizes_are_refused(tmp_path):
+    write_toy_dataset(tmp_path / "a", 10, image_size=(48, 40), num_classes=5)
+    write_toy_dataset(tmp_path / "b", 10, image_size=(64, 48), num_classes=5)
+    config = TrainConfig(data_dir=str(tmp_path / "a"), extra_data_dirs=[str(tmp_path / "b")],
+                         out_dir=str(tmp_path / "run"), width=0.125, iters=4, batch_size=4,
+                         crop_size=(32, 32))
+    with pytest.raises(ValueError, match="different image sizes"):
+        train(config, progress=False)
