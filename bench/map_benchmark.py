@@ -24,6 +24,12 @@ OctoMap is timed two ways, both leaving its tree query-ready after each frame as
 ``ratio_lazy_eval``); ``ratio`` = OctoMap / ours. Ours runs before and after OctoMap, and its
 median is over both runs, to even out a drift of the (shared) machine's load.
 
+Each frame is also timed in thread CPU time (``time.thread_time``: ``cpu_ms_per_frame``,
+``octomap_cpu_ms_per_frame``, ``cpu_ratio``), which leaves out the time a loaded machine spends
+running other processes. The numba kernels of the map are compiled (or loaded from numba's disk
+cache) once per process before the timed frames, like a warm-up frame, and that time is reported
+apart (``jit_warmup_ms``), not in the per-frame figures.
+
 Each case runs in its own subprocess. ``peak_rss_mb`` (``resource.getrusage`` max RSS) is read
 after our map has taken all frames and before OctoMap is imported: that case's own peak,
 synthetic frames included; ``baseline_rss_mb`` is the same process just before the map is built.
@@ -46,6 +52,7 @@ import time
 
 import numpy as np
 
+from shelfpick.perception._map_kernels import compile_kernels
 from shelfpick.perception.camera_model import (
     CameraIntrinsics,
     SceneBox,
@@ -212,19 +219,25 @@ def run_case(name, num_frames, ray_sampling_frames=0):
     del points_W
     config = LabelMapConfig(**case["config"])
     baseline_rss = peak_rss_mb()
+    # The kernels' JIT compilation (or disk-cache load) happens once per process, like a
+    # warm-up frame: timed here and kept out of the per-frame figures.
+    start = time.perf_counter()
+    compile_kernels()
+    jit_warmup_s = time.perf_counter() - start
 
     def time_ours():
         label_map = LabelOccupancyMap(X_WBin, BIN_SIZE_M, config)
-        times = []
+        times, cpu_times = [], []
         for index, X_WC in enumerate(poses):
             image = probabilities.make(label_images[index], index)
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.thread_time()
             integrate_frame(label_map, depths[index], image, INTRINSICS, X_WC)
+            cpu_times.append(time.thread_time() - cpu_start)
             times.append(time.perf_counter() - start)
-        return label_map, times
+        return label_map, times, cpu_times
 
     # Ours first, alone: its peak memory is read before OctoMap is even imported.
-    label_map, ours_s = time_ours()
+    label_map, ours_s, ours_cpu_s = time_ours()
     ours_rss = peak_rss_mb()
     target_voxels = int(label_map.occupied_flat_indices(5).size)
 
@@ -242,26 +255,28 @@ def run_case(name, num_frames, ray_sampling_frames=0):
 
     def time_octomap(lazy_eval):
         tree = octomap.OcTree(config.voxel_size_m)
-        times = []
+        times, cpu_times = [], []
         for index, X_WC in enumerate(poses):
             points_W, _ = depth_image_to_points_W(depths[index], INTRINSICS, X_WC)
             points_W = np.ascontiguousarray(points_W, dtype=np.float64)
             origin = np.ascontiguousarray(X_WC[:3, 3], dtype=np.float64)
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.thread_time()
             if case["octomap"] == "updateNodes":
                 tree.updateNodes(points_W, True, lazy_eval=lazy_eval)
             else:
                 tree.insertPointCloud(points_W, origin, maxrange=-1.0, lazy_eval=lazy_eval)
             if lazy_eval:
                 tree.updateInnerOccupancy()  # query-ready after each frame, as our map is
+            cpu_times.append(time.thread_time() - cpu_start)
             times.append(time.perf_counter() - start)
-        return times
+        return times, cpu_times
 
-    eager_s = time_octomap(lazy_eval=False)
-    lazy_s = time_octomap(lazy_eval=True)
+    eager_s, eager_cpu_s = time_octomap(lazy_eval=False)
+    lazy_s, _ = time_octomap(lazy_eval=True)
     # Ours again after OctoMap: the median over both runs evens out a drift of the machine's load.
-    label_map, ours_again_s = time_ours()
+    label_map, ours_again_s, ours_again_cpu_s = time_ours()
     ours_s += ours_again_s
+    ours_cpu_s += ours_again_cpu_s
 
     ms_per_frame = 1e3 * statistics.median(ours_s)
     octomap_ms = 1e3 * statistics.median(eager_s)
@@ -280,7 +295,11 @@ def run_case(name, num_frames, ray_sampling_frames=0):
         "fraction_points_in_clip_box": fraction_in_box,
         "voxels": int(label_map.grid.num_voxels),
         "target_voxels_occupied": target_voxels,
+        "cpu_ms_per_frame": 1e3 * statistics.median(ours_cpu_s),
+        "octomap_cpu_ms_per_frame": 1e3 * statistics.median(eager_cpu_s),
+        "cpu_ratio": statistics.median(eager_cpu_s) / statistics.median(ours_cpu_s),
         "ours_ms_first_frame": 1e3 * ours_s[0],
+        "jit_warmup_ms": 1e3 * jit_warmup_s,
         "ray_sampling_carve_ms": (
             1e3 * statistics.median(ray_sampling_s) if ray_sampling_s else None
         ),
@@ -323,7 +342,7 @@ def main():
     )
     header = (
         f"{'case':<24}{'ours ms':>9}{'octomap ms':>12}{'ratio':>8}{'peak RSS MB':>13}"
-        f"{'| lazy_eval ms':>15}{'ratio':>8}"
+        f"{'| lazy_eval ms':>15}{'ratio':>8}{'| cpu ms':>10}{'octomap':>9}{'ratio':>8}"
     )
     print(header)
     print("-" * len(header))
@@ -332,12 +351,20 @@ def main():
             f"{name:<24}{result['ms_per_frame']:>9.1f}{result['octomap_ms_per_frame']:>12.1f}"
             f"{result['ratio']:>7.1f}x{result['peak_rss_mb']:>13.0f}"
             f"{result['octomap_lazy_eval_ms_per_frame']:>15.1f}{result['ratio_lazy_eval']:>7.1f}x"
+            f"{result['cpu_ms_per_frame']:>10.1f}{result['octomap_cpu_ms_per_frame']:>9.1f}"
+            f"{result['cpu_ratio']:>7.1f}x"
         )
     print(
         f"octomap ms: lazy_eval=False (the default call). lazy_eval ms: lazy_eval=True plus "
         f"updateInnerOccupancy(). Peak RSS: the case's process after our map took all frames "
         f"(before OctoMap), synthetic frames included; {any_result['baseline_rss_mb']:.0f} MB "
-        f"before the map was built."
+        f"before the map was built. cpu ms: the same frames' thread CPU time (time.thread_time), "
+        f"which leaves out the time a loaded machine spends running other processes."
+    )
+    print(
+        "JIT warm-up (numba compile, or load from its disk cache), once per process before the "
+        "timed frames and excluded from them: "
+        + ", ".join(f"{name} {result['jit_warmup_ms']:.0f} ms" for name, result in results.items())
     )
     for name, result in results.items():
         if result["ray_sampling_carve_ms"] is not None:

@@ -1,7 +1,7 @@
 """The Kiva pod shelf of the Amazon Picking Challenge 2016: geometry tables, bins, checkerboard.
 
 This module is the single source of truth for the shelf. ``models/generate_models.py`` writes
-``models/shelf/shelf.sdf`` from :func:`shelf_boxes` and :data:`CHECKERBOARD`; the bin boxes the
+``models/shelf/shelf.sdf`` from :func:`shelf_boxes` and :data:`CHECKERBOARDS`; the bin boxes the
 perception and planning code clip against come from the same numbers.
 
 Shelf frame ``shelf`` (the pose of the model's only body, ``shelf_body``):
@@ -306,20 +306,25 @@ def shelf_boxes() -> list[ShelfBox]:
 
 @dataclasses.dataclass(frozen=True)
 class CheckerboardSpec:
-    """A checkerboard calibration target.
+    """A checkerboard calibration target flush on the shelf's front face.
 
     Attributes:
         inner_corners: (columns, rows) of inner corners, the ``patternSize`` for OpenCV's
-            ``findChessboardCorners``.
+            ``findChessboardCorners``. Every board on the shelf has a distinct pair, so a
+            detection names its board.
         square_size_m: Edge length of one square.
         X_ShelfBoard: Pose of the board frame in the shelf frame. Board frame (OpenCV object
             point convention): origin at the first inner corner, x to the right along a row, y
             down along a column, z into the board; corner (i, j) sits at (i s, j s, 0).
+        name: Unique name (the prefix of its geometry names).
+        margin_m: (along a row, along a column) white plate beyond the outer squares.
     """
 
     inner_corners: tuple[int, int]
     square_size_m: float
     X_ShelfBoard: RigidTransform
+    name: str = "checkerboard"
+    margin_m: tuple[float, float] = (0.03, 0.03)
 
     @property
     def squares(self) -> tuple[int, int]:
@@ -331,64 +336,159 @@ class CheckerboardSpec:
         """(width, height) of the squared area."""
         return self.squares[0] * self.square_size_m, self.squares[1] * self.square_size_m
 
+    def corners_Board(self) -> np.ndarray:
+        """(N, 3) inner corners in the board frame, OpenCV order (row by row, x fastest)."""
+        cols, rows = self.inner_corners
+        s = self.square_size_m
+        jj, ii = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+        return np.stack([ii.ravel() * s, jj.ravel() * s, np.zeros(cols * rows)], axis=1)
 
-# The squares stand this far proud of the white plate (robust in VTK); the corners lie on the
-# squares' front face.
+    def corners_Shelf(self) -> np.ndarray:
+        """(N, 3) inner corners in the shelf frame, OpenCV order."""
+        return self.X_ShelfBoard.multiply(self.corners_Board().T).T
+
+
+# The squares stand this far proud of the white plate (no depth fighting in VTK); the corners lie
+# on the squares' front face. With 0.5 mm the strip boards' 9 mm squares rendered too blotchy for
+# OpenCV in one of the 48 look-around views (bin_I, lowered 50 mm, pitch -15 deg).
 CHECKERBOARD_PLATE_THICKNESS_M = 0.002
-CHECKERBOARD_SQUARE_RELIEF_M = 0.0005
+CHECKERBOARD_SQUARE_RELIEF_M = 0.0001
 CHECKERBOARD_MARGIN_M = 0.03
 CHECKERBOARD_CENTER_Z_M = 0.52
 _BOARD_FACE_X_M = FRONT_FACE_X_M + CHECKERBOARD_PLATE_THICKNESS_M + CHECKERBOARD_SQUARE_RELIEF_M
-_SQUARE_M = 0.06
-_INNER_CORNERS = (8, 5)  # 9 x 6 squares: odd x even, so the board has no 180-degree symmetry
-
 # Seen from the front, "right" is +y and "down" is -z; z = x cross y points into the board (-x).
-CHECKERBOARD = CheckerboardSpec(
-    inner_corners=_INNER_CORNERS,
-    square_size_m=_SQUARE_M,
-    X_ShelfBoard=RigidTransform(
-        RotationMatrix(np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])),
-        np.array(
-            [
-                _BOARD_FACE_X_M,
-                -(_INNER_CORNERS[0] - 1) * _SQUARE_M / 2,
-                CHECKERBOARD_CENTER_Z_M + (_INNER_CORNERS[1] - 1) * _SQUARE_M / 2,
-            ]
+_R_SHELF_BOARD = RotationMatrix(np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]))
+
+
+def _front_board(
+    name: str,
+    inner_corners: tuple[int, int],
+    square_size_m: float,
+    center_y_m: float,
+    center_z_m: float,
+    margin_m: tuple[float, float],
+) -> CheckerboardSpec:
+    """A board on the front face whose squared area is centered at (y, z) in the shelf frame."""
+    cols, rows = inner_corners
+    return CheckerboardSpec(
+        inner_corners=inner_corners,
+        square_size_m=square_size_m,
+        X_ShelfBoard=RigidTransform(
+            _R_SHELF_BOARD,
+            np.array(
+                [
+                    _BOARD_FACE_X_M,
+                    center_y_m - (cols - 1) * square_size_m / 2,
+                    center_z_m + (rows - 1) * square_size_m / 2,
+                ]
+            ),
         ),
-    ),
+        name=name,
+        margin_m=margin_m,
+    )
+
+
+# The original board on the base below row J-L: 9 x 6 squares of 6 cm, odd x even, so it has no
+# 180-degree symmetry. Only the look-around views that pitch down the most into row J-L see it.
+CHECKERBOARD = _front_board(
+    "checkerboard", (8, 5), 0.06, 0.0, CHECKERBOARD_CENTER_Z_M,
+    (CHECKERBOARD_MARGIN_M, CHECKERBOARD_MARGIN_M),
 )
 
+# Strip boards on the front strips (row lip + fascia of the board above the row below) of rows
+# D-F and G-I, which every look-around view into rows G-I and J-L sees at least one of (checked
+# by rendering the 48 views of bins G, H, I, K): 4 x (N + 1) squares of 1 cm, N even so the
+# board has no 180-degree symmetry, and N >= 10 so no strip pattern fits inside the 8 x 5 board.
+# The plates stay inside the strips' height (nothing narrows a bin opening) and the margins along
+# a row are 2 squares, so a detection can check that the board ends where its pattern does.
+STRIP_BOARD_SQUARE_M = 0.009
+STRIP_BOARD_MARGIN_M = (0.020, 0.0033)
+STRIP_BOARD_CENTER_Y_M = 0.15  # left boards at -y, right boards at +y (seen from the front)
 
-def checkerboard_corners_Shelf() -> np.ndarray:
-    """Returns the (N, 3) inner corners in the shelf frame, in OpenCV order.
+
+def _strip_center_z_m(row: int) -> float:
+    """The height of the middle of the front strip below ``ROWS[row]``'s bins."""
+    _, _, lip_top_z, _ = ROWS[row]
+    strip_bottom_z = ROWS[row + 1][3] - FASCIA_DROP_M
+    return (strip_bottom_z + lip_top_z) / 2
+
+
+STRIP_BOARDS: tuple[CheckerboardSpec, ...] = (
+    _front_board("strip_def_left", (16, 3), STRIP_BOARD_SQUARE_M, -STRIP_BOARD_CENTER_Y_M,
+                 _strip_center_z_m(1), STRIP_BOARD_MARGIN_M),
+    _front_board("strip_def_right", (14, 3), STRIP_BOARD_SQUARE_M, STRIP_BOARD_CENTER_Y_M,
+                 _strip_center_z_m(1), STRIP_BOARD_MARGIN_M),
+    _front_board("strip_ghi_left", (12, 3), STRIP_BOARD_SQUARE_M, -STRIP_BOARD_CENTER_Y_M,
+                 _strip_center_z_m(2), STRIP_BOARD_MARGIN_M),
+    _front_board("strip_ghi_right", (10, 3), STRIP_BOARD_SQUARE_M, STRIP_BOARD_CENTER_Y_M,
+                 _strip_center_z_m(2), STRIP_BOARD_MARGIN_M),
+)
+
+# Two more on the base's top band, between the original board's plate and row J-L's lip top:
+# the views that pitch down from rows G-I see them beside the G-I strip boards. 5 x (N + 1)
+# squares of 16 mm, N odd (no 180-degree symmetry) and > 8 (no fit inside the 8 x 5 board).
+BASE_TOP_BOARD_SQUARE_M = 0.016
+BASE_TOP_BOARD_MARGIN_M = (0.016, 0.0045)
+BASE_TOP_BOARD_CENTER_Y_M = 0.20
+_BASE_TOP_BAND_M = (
+    CHECKERBOARD_CENTER_Z_M + CHECKERBOARD.board_size_m[1] / 2 + CHECKERBOARD_MARGIN_M,
+    ROWS[-1][2],
+)
+_BASE_TOP_CENTER_Z_M = sum(_BASE_TOP_BAND_M) / 2
+BASE_TOP_BOARDS: tuple[CheckerboardSpec, ...] = (
+    _front_board("base_top_left", (11, 4), BASE_TOP_BOARD_SQUARE_M, -BASE_TOP_BOARD_CENTER_Y_M,
+                 _BASE_TOP_CENTER_Z_M, BASE_TOP_BOARD_MARGIN_M),
+    _front_board("base_top_right", (9, 4), BASE_TOP_BOARD_SQUARE_M, BASE_TOP_BOARD_CENTER_Y_M,
+                 _BASE_TOP_CENTER_Z_M, BASE_TOP_BOARD_MARGIN_M),
+)
+
+# Every calibration target on the shelf, the original board first. All lie in one plane (the
+# squares' front face), so they form one planar target for PnP.
+CHECKERBOARDS: tuple[CheckerboardSpec, ...] = (CHECKERBOARD, *STRIP_BOARDS, *BASE_TOP_BOARDS)
+
+
+def checkerboard_by_name(name: str) -> CheckerboardSpec:
+    """Returns the board called ``name``.
+
+    Raises:
+        KeyError: naming the unknown board and the known ones.
+    """
+    for board in CHECKERBOARDS:
+        if board.name == name:
+            return board
+    raise KeyError(
+        f"unknown checkerboard {name!r}: the shelf has {', '.join(b.name for b in CHECKERBOARDS)}"
+    )
+
+
+def checkerboard_corners_Shelf(board: CheckerboardSpec = CHECKERBOARD) -> np.ndarray:
+    """Returns the (N, 3) inner corners of ``board`` in the shelf frame, in OpenCV order.
 
     Row by row, every row left to right as seen from the front (increasing y), rows top to
     bottom (decreasing z): the first corner is the top-left inner corner (most negative y,
-    highest z). The square at the top-left of the board is black; the board has 9 x 6 squares,
-    so it has no 180-degree symmetry and OpenCV's ordering is unambiguous. All corners lie on the
-    plane x = ``CHECKERBOARD.X_ShelfBoard.translation()[0]`` (the squares' front face).
+    highest z). The square at the top-left of every board is black and every board has an odd
+    number of squares in one direction and an even number in the other, so it has no 180-degree
+    symmetry and OpenCV's ordering is unambiguous. All corners lie on the plane
+    x = ``board.X_ShelfBoard.translation()[0]`` (the squares' front face).
     """
-    cols, rows = CHECKERBOARD.inner_corners
-    s = CHECKERBOARD.square_size_m
-    jj, ii = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
-    points_Board = np.stack([ii.ravel() * s, jj.ravel() * s, np.zeros(cols * rows)], axis=1)
-    return CHECKERBOARD.X_ShelfBoard.multiply(points_Board.T).T
+    return board.corners_Shelf()
 
 
-def checkerboard_boxes() -> list[ShelfBox]:
-    """Returns the white plate and the black squares (visual only), in the shelf frame."""
-    cols, rows = CHECKERBOARD.squares
-    s = CHECKERBOARD.square_size_m
-    width_m, height_m = CHECKERBOARD.board_size_m
-    y_left = -width_m / 2
-    z_top = CHECKERBOARD_CENTER_Z_M + height_m / 2
+def _board_boxes(board: CheckerboardSpec) -> list[ShelfBox]:
+    cols, rows = board.squares
+    s = board.square_size_m
+    p_ShelfOrigin = board.X_ShelfBoard.translation()
+    # The squared area's top-left corner is one square up-left of the first inner corner.
+    y_left = p_ShelfOrigin[1] - s
+    z_top = p_ShelfOrigin[2] + s
+    width_m, height_m = board.board_size_m
     plate_front_x = FRONT_FACE_X_M + CHECKERBOARD_PLATE_THICKNESS_M
-    margin = CHECKERBOARD_MARGIN_M
+    margin_row, margin_column = board.margin_m
     boxes = [
         ShelfBox(
-            "checkerboard_plate",
-            (FRONT_FACE_X_M, y_left - margin, z_top - height_m - margin),
-            (plate_front_x, -y_left + margin, z_top + margin),
+            f"{board.name}_plate",
+            (FRONT_FACE_X_M, y_left - margin_row, z_top - height_m - margin_column),
+            (plate_front_x, y_left + width_m + margin_row, z_top + margin_column),
             BOARD_WHITE_RGBA,
             collision=False,
         )
@@ -399,7 +499,7 @@ def checkerboard_boxes() -> list[ShelfBox]:
                 continue
             boxes.append(
                 ShelfBox(
-                    f"checker_{j}_{i}",
+                    f"{board.name}_{j}_{i}",
                     (plate_front_x, y_left + i * s, z_top - (j + 1) * s),
                     (_BOARD_FACE_X_M, y_left + (i + 1) * s, z_top - j * s),
                     BOARD_BLACK_RGBA,
@@ -407,6 +507,11 @@ def checkerboard_boxes() -> list[ShelfBox]:
                 )
             )
     return boxes
+
+
+def checkerboard_boxes() -> list[ShelfBox]:
+    """Returns every board's white plate and black squares (visual only), in the shelf frame."""
+    return [box for board in CHECKERBOARDS for box in _board_boxes(board)]
 
 
 def add_shelf(plant: MultibodyPlant, X_WShelf: RigidTransform) -> ModelInstanceIndex:

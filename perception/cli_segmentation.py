@@ -110,17 +110,19 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", default=None, help="write the metrics to this JSON file")
     parser.add_argument("--max-images", type=int, default=0, help="evaluate at most N (0 = all)")
     parser.add_argument("--num-threads", type=int, default=2)
+    parser.add_argument("--flip-average", action="store_true",
+                        help="average each frame's probabilities with its mirror's")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def evaluate_checkpoint(data_dir: str | Path, checkpoint: str | Path | None = None,
                         split: str = "val", max_images: int = 0, num_threads: int = 2,
-                        progress: bool = False) -> dict:
+                        progress: bool = False, flip_average: bool = False) -> dict:
     """Segments every image of a split with :class:`Segmenter` and measures it.
 
     Returns:
         ``{"pixel_accuracy", "mean_iu", "per_class_iu": {name: IU or None}, "num_images",
-        "split", "data", "checkpoint"}``.
+        "split", "data", "checkpoint", "flip_average"}``.
     """
     from tqdm import tqdm
 
@@ -134,7 +136,7 @@ def evaluate_checkpoint(data_dir: str | Path, checkpoint: str | Path | None = No
         indices = indices[:max_images]
     if not indices:
         raise ValueError(f"split {split!r} of {data_dir} is empty")
-    segmenter = Segmenter(checkpoint, num_threads=num_threads)
+    segmenter = Segmenter(checkpoint, num_threads=num_threads, flip_average=flip_average)
     confusion = ConfusionMatrix(segmenter.num_classes)
     for index in tqdm(indices, desc=f"eval {split}", disable=not progress, dynamic_ncols=True):
         confusion.update(read_label(data_dir, index),
@@ -150,6 +152,7 @@ def evaluate_checkpoint(data_dir: str | Path, checkpoint: str | Path | None = No
         "split": split,
         "data": str(data_dir),
         "checkpoint": str(segmenter.checkpoint_path),
+        "flip_average": flip_average,
     }
 
 
@@ -171,7 +174,8 @@ def format_metrics_table(metrics: dict) -> str:
 def run_eval(args: argparse.Namespace) -> int:
     """Prints the metrics table and optionally writes the JSON."""
     metrics = evaluate_checkpoint(args.data, args.checkpoint, args.split, args.max_images,
-                                  args.num_threads, progress=not args.no_progress)
+                                  args.num_threads, progress=not args.no_progress,
+                                  flip_average=args.flip_average)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(metrics, indent=1) + "\n")

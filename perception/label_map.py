@@ -20,10 +20,12 @@ voxel with 40 labels (81 MB for the 0.45 x 0.30 x 0.30 m bin at 5 mm, 10 MB at 1
 with one (648 MB allocated at 1 mm). Arrays are allocated with ``np.zeros``, whose pages the OS
 maps lazily, so the resident memory grows with what the sensor touched: a 1 mm target-only map
 of that bin added 242 MB of resident memory over 12 frames (the bin floor touches every page of
-the log-odds and hit counts; the miss shift is never written without carving). Float16 or int8
-log-odds were not taken: at 3.5 float16 rounds by 2e-3 per update, so the rule would drift, and
-the measured time goes to sorting points, not to memory. Sparse blocks were not tried. 40 labels
-at 1 mm (6.5 GB) is not a configuration to use.
+the log-odds and hit counts; the miss shift is never written without carving). The hit
+integration also keeps a (V,) int32 scratch (:meth:`LabelOccupancyMap.voxel_scratch`, 4 bytes
+per voxel, allocated at the first hit and likewise resident only where points fell: 162 MB
+allocated at 1 mm, about as much resident as the log-odds). Float16 or int8 log-odds were not
+taken: at 3.5 float16 rounds by 2e-3 per update, so the rule would drift. Sparse blocks were not
+tried. 40 labels at 1 mm (6.5 GB) is not a configuration to use.
 
 Occupancy. A voxel is occupied by label k when its log-odds for k is the largest of its labels and
 is > 0. A voxel occupied by no label gets :data:`NO_LABEL` (-1) from :meth:`label_grid` (0 is the
@@ -317,7 +319,8 @@ class LabelOccupancyMap:
                 f"{num_voxels} voxels; at most 2^31 - 1 are supported"
             )
         num_channels = len(config.channel_labels)
-        bytes_per_voxel = 4 * num_channels + 4 + 3 * 2 + 2 * num_channels
+        # Log-odds, miss shift, three counters, shadow counts and the hit scratch.
+        bytes_per_voxel = 4 * num_channels + 4 + 3 * 2 + 2 * num_channels + 4
         if num_voxels * bytes_per_voxel > MAX_MAP_BYTES:
             raise ValueError(
                 f"a map of {num_voxels} voxels (size_m {self.grid.size_m.tolist()}, voxel_size_m "
@@ -332,6 +335,7 @@ class LabelOccupancyMap:
         self.miss_count = np.zeros(num_voxels, dtype=np.uint16)
         self.blocked_count = np.zeros(num_voxels, dtype=np.uint16)
         self.shadow_count = np.zeros((num_voxels, num_channels), dtype=np.uint16)
+        self._voxel_scratch = None
         self.frames_integrated = 0
 
     # ----------------------------------------------------------------------------------------
@@ -384,6 +388,7 @@ class LabelOccupancyMap:
         for name, array in self._arrays().items():
             setattr(other, name, array.copy())
         other._has_misses = self._has_misses
+        other._voxel_scratch = None
         other.frames_integrated = self.frames_integrated
         return other
 
@@ -428,6 +433,27 @@ class LabelOccupancyMap:
         base[voxels] = values
         if shift is not None:
             self._miss_shift[voxels[shift != 0]] = 0.0
+
+    def hit_update_arrays(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The storage a compiled hit update writes in place, bypassing :meth:`add_hit_log_odds`.
+
+        Returns:
+            ``(base_log_odds (V, C) float32, miss_shift (V,) float32, has_misses)``: the
+            writer must apply :meth:`add_hit_log_odds`'s rule (fold a voxel's shift into its
+            row, clamped below, then reset the shift) when ``has_misses``, and may leave
+            ``miss_shift`` untouched otherwise (it is all 0).
+        """
+        return self._base_log_odds, self._miss_shift, self._has_misses
+
+    def voxel_scratch(self) -> np.ndarray:
+        """A (V,) int32 array of zeros owned by the map, for kernels that group points by voxel.
+
+        Allocated on first use and not saved or copied. A user must leave it all zero. Its pages
+        become resident only where points fell, like the log-odds'.
+        """
+        if self._voxel_scratch is None:
+            self._voxel_scratch = np.zeros(self.grid.num_voxels, dtype=np.int32)
+        return self._voxel_scratch
 
     def add_miss(self, voxels: np.ndarray) -> None:
         """``l[voxels, :] = max(l[voxels, :] + logit(p_miss), logit(p_min))`` for every channel.

@@ -6,8 +6,9 @@ clamped to ``[logit(p_min), logit(p_max)]``.
 Hits. Each valid depth pixel becomes a point; points outside the clip box are dropped. A voxel
 holding points is updated once per frame with the mean probability vector of its points
 (one-vs-rest: for label k, "occupied by k" with probability ``p_k``; a target-only map uses the
-target's probability alone). The per-voxel mean sorts the points' voxel keys once and sums the
-probability rows of each run, with a sparse (voxels x pixels) matrix product for many labels.
+target's probability alone). The pixel-to-voxel pass, the per-voxel sums and the update run
+as compiled loops (:mod:`shelfpick.perception._map_kernels`, numba): a target-only map goes
+from the image to per-voxel sums in one pass; the sums are float32 in pixel order.
 
 Misses (free-space carving). Projective rather than ray traversal: every voxel center of the clip
 box is projected into the depth image; the voxel is free when its depth along its pixel's ray is
@@ -21,13 +22,18 @@ at most ``shadow_thickness_m``, as shadowed by the return pixel's most probable 
 evidence :mod:`shelfpick.perception.solid_completion` completes interiors from.
 
 Measured with ``bench/map_benchmark.py`` (one 640x480 frame, 307,200 points, into a 0.45 x 0.30
-x 0.30 m bin) on the 2-core development machine while a training job shared it (load 2.5 to 5),
-median ms per frame, ours vs OctoMap (``lazy_eval=False``) on the same points, over four runs:
+x 0.30 m bin) on the 2-core development machine while training and other jobs held it (load 9 to
+12), median per frame, ours vs OctoMap (``lazy_eval=False``) on the same points, over four runs,
+thread CPU time (wall-time ratios within 10 % of these, except (b) up to 37x):
 
-* 40 labels, 5 mm, carving: 43 to 69 ms vs ``insertPointCloud`` 0.9 to 1.3 s (16x to 24x).
-* 40 labels, 10 mm, carving: 23 to 41 ms vs 0.4 to 0.65 s (15x to 19x).
-* target only, 1 mm, no carving, log-odds only: 25 to 26 ms vs ``updateNodes`` 0.23 to 0.25 s
-  (9.0x to 9.7x); 15 ms on a frame already in cache. With hit counting 19 to 33 ms (8x to 10x).
+* 40 labels, 5 mm, carving: 32 to 36 ms vs ``insertPointCloud`` 1.03 to 1.08 s (30x to 34x).
+* 40 labels, 10 mm, carving: 12.6 to 13.5 ms vs 405 to 410 ms (30x to 32x).
+* target only, 1 mm, no carving, log-odds only: 12.3 to 12.5 ms vs ``updateNodes`` 133 to 142 ms
+  (10.7x to 11.4x; wall 10.2x to 12.2x). Of those 12.5 ms, about 9 go to the one-pass sums (the
+  grouping scratch lookups about 5.5, reading the target's probabilities about 3) and 3 to the
+  logit and the update. The numpy version (sort + ``reduceat``) took 16 to 19 ms of CPU on the
+  same frames. Tried and not faster: a hash table instead of the dense scratch, a branch-free
+  grouping loop, a scratch indexed box-y fastest.
 
 Carving by sampling every ray in numpy instead of the projective pass took 4.4 to 7.1 s (5 mm)
 and 2.1 to 3.4 s (10 mm) per frame for the free-space part alone.
@@ -36,11 +42,10 @@ and 2.1 to 3.4 s (10 mm) per frame for the free-space part alone.
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 import numpy as np
-import scipy.sparse
 
+from shelfpick.perception import _map_kernels
 from shelfpick.perception.camera_model import (
     CameraIntrinsics,
     as_pose_matrix,
@@ -51,8 +56,9 @@ from shelfpick.perception.camera_model import (
 )
 from shelfpick.perception.label_map import COUNT_MAX, LabelOccupancyMap
 
-# Keeps logit finite for one-hot probabilities; far outside any clamp range in use.
-_PROBABILITY_EPSILON = 1e-6
+# Keep logit finite for one-hot probabilities; far outside any clamp range in use.
+_PROBABILITY_LOW = np.float32(1e-6)
+_PROBABILITY_HIGH = np.float32(1.0 - 1e-6)
 
 
 @dataclasses.dataclass
@@ -104,14 +110,14 @@ def integrate_frame(
     grid = label_map.grid
     X_BoxC = invert_pose(grid.X_WBox) @ X_WC
 
-    valid = valid_depth_mask(depth, config.min_depth_m, config.max_depth_m)
-    depth_flat = np.where(valid, depth, np.float32(np.nan)).reshape(-1)
-    probability_rows = probabilities.reshape(-1, config.num_labels)
-
-    pixel_indices, voxel_keys = _pixels_to_voxels(label_map, depth_flat, intrinsics, X_BoxC)
-    hit_voxels = _integrate_hits(label_map, voxel_keys, pixel_indices, probability_rows)
-    update = FrameUpdate(points_in_box=int(voxel_keys.size), voxels_hit=int(hit_voxels.size))
+    num_points, hit_voxels = _integrate_frame_hits(
+        label_map, depth, probabilities, intrinsics, X_BoxC
+    )
+    update = FrameUpdate(points_in_box=int(num_points), voxels_hit=int(hit_voxels.size))
     if config.carve_free_space or config.track_shadows:
+        valid = valid_depth_mask(depth, config.min_depth_m, config.max_depth_m)
+        depth_flat = np.where(valid, depth, np.float32(np.nan)).reshape(-1)
+        probability_rows = probabilities.reshape(-1, config.num_labels)
         update.voxels_carved, update.voxels_shadowed = _integrate_projective(
             label_map, depth_flat, probability_rows, intrinsics, X_BoxC, hit_voxels
         )
@@ -152,54 +158,53 @@ def integrate_points(
     return FrameUpdate(points_in_box=int(voxel_keys.size), voxels_hit=int(hit_voxels.size))
 
 
-def _pixels_to_voxels(
-    label_map: LabelOccupancyMap,
-    depth_flat: np.ndarray,
-    intrinsics: CameraIntrinsics,
-    X_BoxC: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Flat pixel indices of the returns inside the clip box and their int32/int64 voxel keys."""
+def _voxelization_arguments(
+    label_map: LabelOccupancyMap, intrinsics: CameraIntrinsics, X_BoxC: np.ndarray
+) -> tuple:
+    """The pixel-to-voxel arguments of the kernels (see ``_map_kernels.voxelize_depth_image``)."""
+    config = label_map.config
     grid = label_map.grid
     voxel_size_m = grid.voxel_size_m
     # Voxel coordinates straight from pixel rays ((u - cx) / fx, (v - cy) / fy, 1) in C:
     # q = (R_BoxC (depth ray) + p_BoxC + size / 2) / voxel, one row per box axis. The ray term
-    # is a column term plus a row term, so each row costs one broadcast addition, a product
-    # and a sum (a (3, 3) @ (3, H W) matmul is several times slower in numpy).
+    # is a row term plus a column term (H + W values per axis), combined per pixel in float32.
     A = X_BoxC[:3, :3] / voxel_size_m
     b = (X_BoxC[:3, 3] + 0.5 * grid.size_m) / voxel_size_m
     ray_x = (np.arange(intrinsics.width) - intrinsics.cx) / intrinsics.fx
     ray_y = (np.arange(intrinsics.height) - intrinsics.cy) / intrinsics.fy
-    limits = grid.size_m / voxel_size_m
-    depth_image = depth_flat.reshape(intrinsics.height, intrinsics.width)
-    scaled = np.empty((3, intrinsics.height, intrinsics.width), dtype=np.float32)
-    inside = np.empty(depth_image.shape, dtype=bool)
-    in_range = np.empty(depth_image.shape, dtype=bool)
-    for axis in range(3):
-        row = scaled[axis]
-        np.add(
-            (A[axis, 1] * ray_y + A[axis, 2]).astype(np.float32)[:, np.newaxis],
-            (A[axis, 0] * ray_x).astype(np.float32)[np.newaxis, :],
-            out=row,
+    return (
+        (A[:, 1:2] * ray_y[np.newaxis, :] + A[:, 2:3]).astype(np.float32),
+        (A[:, 0:1] * ray_x[np.newaxis, :]).astype(np.float32),
+        b.astype(np.float32),
+        (grid.size_m / voxel_size_m).astype(np.float32),
+        np.asarray(grid.shape, dtype=np.int64),
+        # As valid_depth_mask compares: against the limits rounded to float32.
+        np.float32(max(config.min_depth_m, 0.0)),
+        np.float32(config.max_depth_m),
+    )
+
+
+def _integrate_frame_hits(
+    label_map: LabelOccupancyMap,
+    depth: np.ndarray,
+    probabilities: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    X_BoxC: np.ndarray,
+) -> tuple[int, np.ndarray]:
+    """The hits of one frame; returns (returns in the box, hit voxel keys)."""
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    probabilities = np.ascontiguousarray(probabilities, dtype=np.float32)
+    arguments = _voxelization_arguments(label_map, intrinsics, X_BoxC)
+    if label_map.is_target_only:
+        # One pass from pixels to per-voxel sums: no per-point arrays in between.
+        num_points, hit_voxels, sums, counts = _map_kernels.sum_label_probability_by_voxel(
+            depth, *arguments, probabilities, label_map.labels[0], label_map.voxel_scratch()
         )
-        row *= depth_image
-        row += np.float32(b[axis])
-        with np.errstate(invalid="ignore"):
-            # NaN depth (no return) fails both comparisons.
-            np.greater_equal(row, 0, out=in_range if axis else inside)
-            if axis:
-                inside &= in_range
-            np.less(row, np.float32(limits[axis]), out=in_range)
-        inside &= in_range
-    scaled = scaled.reshape(3, -1)
-    inside = inside.reshape(-1)
-    pixel_indices = np.flatnonzero(inside)
-    key_type = np.int32 if grid.num_voxels < 2**31 else np.int64
-    keys = np.zeros(pixel_indices.size, dtype=key_type)
-    for axis, n in enumerate(grid.shape):
-        # 0 <= q < size / voxel <= n, so the truncation is the voxel index, at most n - 1.
-        keys *= key_type(n)
-        keys += scaled[axis].take(pixel_indices).astype(key_type)
-    return pixel_indices, keys
+        _apply_mean_probabilities(label_map, hit_voxels, sums, counts)
+        return num_points, hit_voxels
+    pixel_indices, voxel_keys = _map_kernels.voxelize_depth_image(depth, *arguments)
+    probability_rows = probabilities.reshape(-1, label_map.config.num_labels)
+    return voxel_keys.size, _integrate_hits(label_map, voxel_keys, pixel_indices, probability_rows)
 
 
 def _integrate_hits(
@@ -210,67 +215,53 @@ def _integrate_hits(
 ) -> np.ndarray:
     """Adds logit(mean probability) to each voxel with points; returns the hit voxels' keys.
 
-    ``probability_rows[row_indices[i]]`` is the (N,) probability vector of point i; row_indices
-    ascend (pixel order), which keeps the gathers from the probability image sequential.
+    ``probability_rows[row_indices[i]]`` is the (N,) probability vector of point i. The voxels
+    are returned in order of their first point.
     """
-    num_points = voxel_keys.size
-    if num_points == 0:
+    if voxel_keys.size == 0:
         return np.zeros(0, dtype=np.int64)
-    # Sort (voxel key, payload) pairs packed in one int64, the key in the high 32 bits: a single
-    # SIMD value sort, several times faster than an argsort followed by gathers, and
-    # deterministic. The payload is the target's probability itself (its float32 bits) for a
-    # target-only map, else the point's index. The halves are written as int32 words in place
-    # (maps hold fewer than 2^31 voxels).
-    target_only = label_map.is_target_only
-    packed = np.empty(num_points, dtype=np.int64)
-    words = packed.view(np.int32).reshape(num_points, 2)
-    low, high = (0, 1) if sys.byteorder == "little" else (1, 0)
-    words[:, high] = voxel_keys
-    if target_only:
-        words[:, low] = probability_rows[row_indices, label_map.labels[0]].view(np.int32)
-    else:
-        words[:, low] = np.arange(num_points, dtype=np.int32)
-    packed.sort()
-    sorted_keys = words[:, high]
-    if target_only:
-        sorted_probability = words[:, low].view(np.float32)
-    else:
-        sorted_points = words[:, low]
-    is_start = np.empty(num_points, dtype=bool)
-    is_start[0] = True
-    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=is_start[1:])
-    starts = np.flatnonzero(is_start)
-    counts = np.empty(starts.size, dtype=np.float32)
-    np.subtract(starts[1:], starts[:-1], out=counts[:-1], casting="unsafe")
-    counts[-1] = num_points - starts[-1]
-    hit_voxels = sorted_keys.take(starts).astype(np.int64)
-
-    if target_only:
-        mean = np.add.reduceat(sorted_probability, starts)
-        mean /= counts
-        mean = mean[:, np.newaxis]
-    else:
-        # Row r of this (voxels x rows) matrix selects the points of voxel r: one product sums all
-        # labels of all voxels without a Python loop or a gather of the (points x N) rows.
-        index_type = np.int32 if probability_rows.shape[0] < 2**31 else np.int64
-        selector = scipy.sparse.csr_array(
-            (
-                np.ones(num_points, dtype=np.float32),
-                row_indices.take(sorted_points).astype(index_type),
-                np.append(starts, num_points).astype(index_type),
-            ),
-            shape=(hit_voxels.size, probability_rows.shape[0]),
+    voxel_keys = np.asarray(voxel_keys, dtype=np.int64)
+    row_indices = np.asarray(row_indices, dtype=np.int64)
+    probability_rows = np.ascontiguousarray(probability_rows, dtype=np.float32)
+    point_slots, hit_voxels, counts = _map_kernels.group_points_by_voxel(
+        voxel_keys, label_map.voxel_scratch()
+    )
+    if label_map.is_target_only:
+        sums = _map_kernels.sum_label_probability(
+            point_slots, row_indices, probability_rows, label_map.labels[0], hit_voxels.size
         )
-        mean = selector @ probability_rows
-        mean /= counts[:, np.newaxis]
-    np.clip(mean, _PROBABILITY_EPSILON, 1.0 - _PROBABILITY_EPSILON, out=mean)
+    else:
+        sums = _map_kernels.sum_probability_rows(
+            point_slots, row_indices, probability_rows, hit_voxels.size
+        )
+    _apply_mean_probabilities(label_map, hit_voxels, sums, counts)
+    return hit_voxels
+
+
+def _apply_mean_probabilities(
+    label_map: LabelOccupancyMap, hit_voxels: np.ndarray, sums: np.ndarray, counts: np.ndarray
+) -> None:
+    """``l = clip(l + logit(sums / counts))`` on the hit voxels (and their hit counts)."""
+    config = label_map.config
+    # The logit in numpy (a SIMD log), several times faster than a scalar log per voxel.
+    mean = sums
+    mean /= counts.astype(np.float32)[:, np.newaxis]
+    np.clip(mean, _PROBABILITY_LOW, _PROBABILITY_HIGH, out=mean)
     delta = 1.0 - mean
     np.divide(mean, delta, out=delta)
     np.log(delta, out=delta)
-    label_map.add_hit_log_odds(hit_voxels, delta.astype(np.float32, copy=False))
-    if label_map.config.count_hits:
-        _increment(label_map.hit_count, hit_voxels)
-    return hit_voxels
+    base_log_odds, miss_shift, has_misses = label_map.hit_update_arrays()
+    _map_kernels.apply_hit_log_odds(
+        hit_voxels,
+        delta,
+        base_log_odds,
+        miss_shift,
+        has_misses,
+        label_map.hit_count,
+        bool(config.count_hits),
+        config.log_odds_min,
+        config.log_odds_max,
+    )
 
 
 def _integrate_projective(

@@ -78,6 +78,9 @@ class Segmenter:
         inference_scale: Resize factor applied before the network; None = match the training
             image width (see the module docstring).
         expected_num_classes: The checkpoint must predict this many classes.
+        flip_average: Also run the mirrored frame and average the two probability maps
+            (test-time augmentation: the net is trained with horizontal flips, so both halves are
+            in-distribution; twice the network time, a steadier labelling of item edges).
 
     Raises:
         FileNotFoundError: the checkpoint does not exist (message names the path).
@@ -86,7 +89,7 @@ class Segmenter:
 
     def __init__(self, checkpoint_path: str | Path | None = None, num_threads: int = 2,
                  inference_scale: float | None = None,
-                 expected_num_classes: int = NUM_CLASSES):
+                 expected_num_classes: int = NUM_CLASSES, flip_average: bool = False):
         if inference_scale is not None and not inference_scale > 0:
             raise ValueError(f"inference_scale must be > 0, got {inference_scale}")
         if num_threads < 1:
@@ -109,6 +112,7 @@ class Segmenter:
         self.training_width = int(image_size.get("width", 0)) or None
         self.inference_scale = inference_scale
         self.num_threads = num_threads
+        self.flip_average = flip_average
 
     def scale_for(self, width: int) -> float:
         """Returns the resize factor used for a frame ``width`` pixels wide."""
@@ -145,8 +149,12 @@ class Segmenter:
         try:
             with torch.inference_mode():
                 x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float()
-                logits = self.model(x / 255.0)
-                probabilities = torch.softmax(logits[0], dim=0).permute(1, 2, 0).contiguous()
+                if self.flip_average:
+                    x = torch.cat([x, torch.flip(x, dims=[3])])
+                softmax = torch.softmax(self.model(x / 255.0), dim=1)
+                if self.flip_average:
+                    softmax = 0.5 * (softmax[:1] + torch.flip(softmax[1:], dims=[3]))
+                probabilities = softmax[0].permute(1, 2, 0).contiguous()
         finally:
             torch.set_num_threads(previous_threads)
         probabilities = probabilities.numpy()

@@ -80,6 +80,14 @@ SUBCOMMANDS: list[Subcommand] = [
         add_arguments="add_eval_arguments",
         handler="run_eval",
     ),
+    Subcommand(
+        name="perceive",
+        help="run shelf localization, segmentation and map fusion from an LCM log (a real "
+        "camera's, or one `run --record-lcm` wrote); saves map.npz, result.json, meshcat.html",
+        module="shelfpick.scenarios.perceive_runner",
+        add_arguments="add_perceive_arguments",
+        handler="perceive_command",
+    ),
     # Append one Subcommand entry per further command, pointing at the module that implements it.
 ]
 
@@ -122,7 +130,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(handler(args) or 0)
     except (ValueError, FileNotFoundError) as error:
         # ScenarioError is a ValueError: the user's input is wrong, so no traceback.
-        print(f"shelfpick: error: {error}", file=sys.stderr)
+        # One line even when a library's message (torch.load's) spans several.
+        message = " ".join(str(error).split()) or type(error).__name__
+        print(f"shelfpick: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("shelfpick: interrupted", file=sys.stderr)

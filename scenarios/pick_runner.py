@@ -38,6 +38,9 @@ MIN_SETTLE_AFTER_DONE_S = 1.0
 MAX_SETTLE_AFTER_DONE_S = 5.0
 REST_WINDOW_S = 0.5
 SEGMENTERS = ("fcn", "oracle")
+# failure_reason values the runner adds to the controller's (systems.picking_controller).
+RUN_CRASHED = "crashed"
+RUN_TIMED_OUT = "timed_out"
 
 
 def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,6 +61,15 @@ def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-sim-time", type=float, default=120.0, help="stop after this much simulated time"
     )
+    parser.add_argument(
+        "--record-lcm",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also record the head camera's color and depth (lcmt_image_array) and the "
+        "humanoid's joint state (lcmt_drake_signal) into this LCM log file (see "
+        "docs/real_camera.md; replay it with `shelfpick perceive --lcm-log FILE`)",
+    )
 
 
 def pick_command(args: argparse.Namespace) -> int:
@@ -73,6 +85,7 @@ def pick_command(args: argparse.Namespace) -> int:
         checkpoint=args.checkpoint,
         scenario_file=str(scenario_path),
         max_sim_time_s=args.max_sim_time,
+        record_lcm=args.record_lcm,
     )
     final = result["final"]
     baseline = result["baseline_single_view"]
@@ -101,8 +114,12 @@ def target_segment_mask(label_map, target_label: int, complete: bool) -> np.ndar
 
     The solid: the voxels of the shell's bounding box in the grid (= bin) axes, extended down to
     the bin floor (an item rests on what is under it), that no view carved free and that no other
-    label occupies, stopping in each column at the first voxel of another label (an item the
-    target lies on). Why not the shadow completion alone
+    item's label occupies, stopping in each column at the first voxel of another item (an item the
+    target lies on). Background voxels do not stop a column: inside a bin the background is only
+    its floor, walls and ceiling, which nothing lies under, so a background voxel inside the
+    target's box is a segmentation error on the target's surface (with the FCN, such voxels had
+    cut whole columns out of the lying tee shirt: centroid error 13.9 mm, 4.7 mm without).
+    Why not the shadow completion alone
     (``perception.solid_completion.complete_solid``): the views look down through the opening,
     so the shell already spans the item's top to its back edge, while the shadow evidence cannot
     tell the item from the occluded space behind it (it ran on to the back panel: 42 mm centroid
@@ -113,6 +130,7 @@ def target_segment_mask(label_map, target_label: int, complete: bool) -> np.ndar
     """
     import scipy.ndimage
 
+    from shelfpick.models.catalog import BACKGROUND_LABEL
     from shelfpick.perception.label_map import NO_LABEL
 
     shell = label_map.occupied_mask(target_label)
@@ -135,7 +153,7 @@ def target_segment_mask(label_map, target_label: int, complete: bool) -> np.ndar
     box = np.zeros_like(shell)
     box[lower[0] : upper[0], lower[1] : upper[1], : upper[2]] = True
     labels = label_map.label_flat().reshape(shell.shape)
-    other = (labels != NO_LABEL) & (labels != target_label) & box
+    other = (labels != NO_LABEL) & (labels != target_label) & (labels != BACKGROUND_LABEL) & box
     carved = label_map.miss_count.reshape(shell.shape) > 0
     # Below another label's voxel (at or above in the same column) the target cannot be.
     under_other = np.flip(np.cumsum(np.flip(other, axis=2), axis=2), axis=2) > 0
@@ -215,6 +233,7 @@ class PickSystems:
     target_segment: object
     intrinsics: object
     target_label: int
+    sensor_faults: object = None
 
 
 def resolve_segmenter(segmenter: str, checkpoint: Path | None) -> str:
@@ -257,52 +276,31 @@ def controller_config_for(scenario: Scenario):
     )
 
 
-def build_pick_diagram(
+def perception_config_for(
     scenario: Scenario,
-    meshcat=None,
-    segmenter: str = "fcn",
+    segmenter_kind: str = "fcn",
     checkpoint: Path | None = None,
     camera_timing: bool = True,
     localizer_period_s: float = 0.5,
-) -> PickSystems:
-    """Builds the station, the perception sub-diagram (``systems.perception_diagram``), the
-    target segment and the controller into one diagram.
+):
+    """The PerceptionConfig of a scenario's pick (``shelfpick perceive`` uses the same one, so a
+    replayed log fuses the same map).
 
     Args:
-        scenario: The scenario.
-        meshcat: When given, the station and the map visualizer draw into it.
-        segmenter: ``fcn`` or ``oracle`` (see :func:`resolve_segmenter`).
+        scenario: The scenario (target, map, gating, camera rate, faults).
+        segmenter_kind: ``fcn`` or ``oracle`` (resolved, see :func:`resolve_segmenter`).
         checkpoint: The FCN checkpoint (None: the shipped default).
-        camera_timing: Model the sensor's RGB/depth capture offset (``RgbdTimingModel``).
-        localizer_period_s: How often the shelf localizer looks for the board and holds its
-            estimate (each look renders a frame and searches it).
+        camera_timing: Model the sensor's RGB/depth capture offset.
+        localizer_period_s: The shelf localizer's hold period.
     """
-    from pydrake.systems.framework import DiagramBuilder
-
     from shelfpick.models.catalog import item_by_name
-    from shelfpick.models.humanoid import CAMERA_FRAME
-    from shelfpick.perception.camera_model import CameraIntrinsics
-    from shelfpick.perception.checkerboard_localization import rendered_image_intrinsics
     from shelfpick.perception.label_map import LabelMapConfig
     from shelfpick.systems.camera_timing import CameraTimingConfig
     from shelfpick.systems.label_map_fusion import LabelMapFusionConfig
-    from shelfpick.systems.perception_diagram import (
-        CameraSourcePorts,
-        PerceptionConfig,
-        add_perception,
-    )
-    from shelfpick.systems.picking_controller import PickingController
-    from shelfpick.systems.station import build_station
+    from shelfpick.systems.perception_diagram import PerceptionConfig
 
-    kind = resolve_segmenter(segmenter, checkpoint)
-    station = build_station(scenario, meshcat=meshcat)
-    builder = DiagramBuilder()
-    station_system = builder.AddNamedSystem("station", station.diagram)
-    info = station.camera.default_color_render_camera().core().intrinsics()
-    intrinsics = rendered_image_intrinsics(CameraIntrinsics.from_camera_info(info))
-    target_item = item_by_name(scenario.target.item)
-    target_label = target_item.label
-
+    kind = segmenter_kind
+    target_label = item_by_name(scenario.target.item).label
     spec = scenario.map
     map_config = LabelMapConfig(
         voxel_size_m=spec.voxel_size_m,
@@ -316,7 +314,7 @@ def build_pick_diagram(
     )
     gating = scenario.gating
     period_s = 1.0 / scenario.camera.fps
-    config = PerceptionConfig(
+    return PerceptionConfig(
         target_bin=scenario.target.bin,
         fusion=LabelMapFusionConfig(
             target_label=target_label,
@@ -326,11 +324,63 @@ def build_pick_diagram(
             period_s=period_s,
             map=map_config,
         ),
-        timing=CameraTimingConfig(period_s=period_s) if camera_timing else None,
+        timing=CameraTimingConfig(
+            period_s=period_s,
+            lag_frames=CameraTimingConfig.lag_frames + scenario.faults.extra_rgb_depth_lag_frames,
+        )
+        if camera_timing
+        else None,
         segmenter="fcn" if kind == "fcn" else "ground_truth",
         checkpoint_path=None if checkpoint is None else str(checkpoint),
         localizer_period_s=localizer_period_s,
     )
+
+
+def build_pick_diagram(
+    scenario: Scenario,
+    meshcat=None,
+    segmenter: str = "fcn",
+    checkpoint: Path | None = None,
+    camera_timing: bool = True,
+    localizer_period_s: float = 0.5,
+    record_lcm=None,
+) -> PickSystems:
+    """Builds the station, the perception sub-diagram (``systems.perception_diagram``), the
+    target segment and the controller into one diagram.
+
+    Args:
+        scenario: The scenario.
+        meshcat: When given, the station and the map visualizer draw into it.
+        segmenter: ``fcn`` or ``oracle`` (see :func:`resolve_segmenter`).
+        checkpoint: The FCN checkpoint (None: the shipped default).
+        camera_timing: Model the sensor's RGB/depth capture offset (``RgbdTimingModel``).
+        record_lcm: A ``DrakeLcm`` or an ``LcmLogWriter`` (a log file) the head camera's frames
+            and the humanoid's joint state are published into every camera tick
+            (``systems.camera_source.add_lcm_recorder``).
+        localizer_period_s: How often the shelf localizer looks for the board and holds its
+            estimate (each look renders a frame and searches it).
+    """
+    from pydrake.systems.framework import DiagramBuilder
+
+    from shelfpick.models.catalog import item_by_name
+    from shelfpick.models.humanoid import CAMERA_FRAME
+    from shelfpick.perception.camera_model import CameraIntrinsics
+    from shelfpick.perception.checkerboard_localization import rendered_image_intrinsics
+    from shelfpick.systems.perception_diagram import CameraSourcePorts, add_perception
+    from shelfpick.systems.picking_controller import PickingController
+    from shelfpick.systems.station import build_station
+
+    kind = resolve_segmenter(segmenter, checkpoint)
+    station = build_station(scenario, meshcat=meshcat)
+    builder = DiagramBuilder()
+    station_system = builder.AddNamedSystem("station", station.diagram)
+    info = station.camera.default_color_render_camera().core().intrinsics()
+    intrinsics = rendered_image_intrinsics(CameraIntrinsics.from_camera_info(info))
+    target_item = item_by_name(scenario.target.item)
+    target_label = target_item.label
+
+    spec = scenario.map
+    config = perception_config_for(scenario, kind, checkpoint, camera_timing, localizer_period_s)
     camera_frame = station.plant.GetFrameByName(CAMERA_FRAME, station.humanoid)
     source = CameraSourcePorts(
         color_image=station_system.GetOutputPort("color_image"),
@@ -341,6 +391,22 @@ def build_pick_diagram(
         if kind == "oracle"
         else None,
     )
+    if scenario.camera_source.kind != "sim":
+        source = _lcm_camera_images(builder, scenario, source, kind)
+    if record_lcm is not None:
+        from shelfpick.systems.camera_source import LcmChannels, add_lcm_recorder
+
+        add_lcm_recorder(
+            builder, record_lcm, station_system.GetOutputPort("color_image"),
+            station_system.GetOutputPort("depth_image"),
+            station_system.GetOutputPort("humanoid_state"), station.plant, station.humanoid,
+            1.0 / scenario.camera.fps, LcmChannels.from_spec(scenario.camera_source),
+        )
+    sensor_faults = None
+    if scenario.faults.frame_faults_active():
+        source, sensor_faults = _add_sensor_faults(
+            builder, source, station_system.GetOutputPort("catalog_label_image"), scenario
+        )
     perception = add_perception(
         builder,
         source,
@@ -391,6 +457,47 @@ def build_pick_diagram(
         target_segment=target_segment,
         intrinsics=intrinsics,
         target_label=target_label,
+        sensor_faults=sensor_faults,
+    )
+
+
+def _lcm_camera_images(builder, scenario: Scenario, source, segmenter_kind: str):
+    """The ``lcm`` camera source in the pick: a driver's images on the scenario's LCM bus, the
+    camera pose and velocity from the (simulated) robot's own kinematics, as before."""
+    from pydrake.lcm import DrakeLcm
+
+    from shelfpick.systems.camera_source import add_lcm_image_ports
+
+    spec = scenario.camera_source
+    if spec.kind != "lcm":
+        raise ValueError(
+            f"camera_source.kind {spec.kind!r} is for `shelfpick perceive --lcm-log`; "
+            "`shelfpick run` takes 'sim' or 'lcm'"
+        )
+    if segmenter_kind == "oracle":
+        raise ValueError("--segmenter oracle reads the simulated camera's labels: use "
+                         "camera_source.kind 'sim'")
+    decoder = add_lcm_image_ports(
+        builder, DrakeLcm(spec.lcm_url), spec.image_channel, scenario.camera.width,
+        scenario.camera.height,
+    )
+    return dataclasses.replace(source, color_image=decoder.GetOutputPort("color_image"),
+                               depth_image=decoder.GetOutputPort("depth_image"))
+
+
+def _add_sensor_faults(builder, source, catalog_label_image, scenario: Scenario):
+    """Inserts a SensorFaults system between the camera source and perception; returns the
+    faulty source's ports (same names) and the system."""
+    from shelfpick.systems.sensor_faults import add_sensor_faults
+
+    # The renderer's labels tell where the items without usable depth are (sensor simulation).
+    return add_sensor_faults(
+        builder,
+        source,
+        catalog_label_image,
+        scenario.faults,
+        1.0 / scenario.camera.fps,
+        scenario.random_seed,
     )
 
 
@@ -406,8 +513,12 @@ def run_pick(
     scenario_file: str = "",
     max_sim_time_s: float = 120.0,
     show_progress: bool = True,
+    record_lcm: Path | None = None,
 ) -> dict:
     """Runs the pick of ``scenario`` end to end, measures it and writes the outputs.
+
+    With ``record_lcm`` the head camera's frames and the humanoid's joint state are also
+    recorded into that LCM log file (``shelfpick perceive --lcm-log`` replays it).
 
     Returns:
         The ``result.json`` content.
@@ -419,6 +530,7 @@ def run_pick(
     from shelfpick.scenarios import measurement
     from shelfpick.scenarios.runner import _set_meshcat_view
     from shelfpick.systems.picking_controller import PickMode
+    from shelfpick.systems.sensor_faults import frames_counts
 
     wall_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -428,7 +540,13 @@ def run_pick(
     if use_meshcat and scenario.visualization.meshcat:
         meshcat = Meshcat()
         _set_meshcat_view(meshcat, scenario)
-    systems = build_pick_diagram(scenario, meshcat, segmenter, checkpoint)
+    recorder_lcm = None
+    if record_lcm is not None:
+        from shelfpick.systems.camera_source import LcmLogWriter
+
+        recorder_lcm = LcmLogWriter(record_lcm)
+    systems = build_pick_diagram(scenario, meshcat, segmenter, checkpoint,
+                                 record_lcm=recorder_lcm)
     station, controller, fusion = systems.station, systems.controller, systems.fusion
     timings["build_s"] = time.perf_counter() - wall_start
 
@@ -457,76 +575,84 @@ def run_pick(
     current_measure = measurement.SegmentMeasures(float("nan"), float("nan"), float("nan"))
     mode_times: dict[str, float] = {}
     tick = time.perf_counter()
-    simulator.Initialize()
-    timings["initialize_s"] = time.perf_counter() - tick
-    sim_tick = time.perf_counter()
+    crash = ""
     progress = _progress(show_progress, max_sim_time_s)
     done_since = None
     target_positions: list[tuple[float, np.ndarray]] = []
-    while context.get_time() < max_sim_time_s:
-        simulator.AdvanceTo(context.get_time() + STEP_S)
-        t = context.get_time()
-        progress(t)
-        memory = controller.memory(ctx(controller))
-        mode_times.setdefault(memory.mode.name, t)
-        revision = float(fusion.GetOutputPort("map_revision").Eval(ctx(fusion))[0])
-        fused_now = revision > last_revision
-        V_WC = systems.velocity.get_output_port().Eval(ctx(systems.velocity))
-        camera_speed = float(np.linalg.norm(V_WC[3:]))
-        if fused_now and memory.mode == PickMode.LOOK_AROUND:
-            truth = measurement.target_truth(station, plant_context)
-            current_measure = _measure_map(systems, context, truth)
-        samples.append(
-            {
-                "t": t,
-                "camera_speed": camera_speed,
-                "fused": fused_now,
-                **current_measure.as_dict(),
-            }
-        )
-        last_revision = revision
-        view = int(controller.GetOutputPort("view_index").Eval(ctx(controller))[0])
-        if view != last_view and view >= 0:
-            revision_at_view_start = revision
-            last_view = view
-        capturing = controller.GetOutputPort("capturing").Eval(ctx(controller))[0] == 1.0
-        if capturing and not was_capturing:
-            if first_view_images is None:
-                first_view_images = _head_camera_images(station, context)
-            truth = measurement.target_truth(station, plant_context)
-            measures = _measure_map(systems, context, truth)
-            baseline = _single_view_baseline(systems, context, truth, clip_box_true_bin)
-            views.append(
+    sim_tick = time.perf_counter()
+    try:
+        simulator.Initialize()
+        timings["initialize_s"] = time.perf_counter() - tick
+        sim_tick = time.perf_counter()
+        while context.get_time() < max_sim_time_s:
+            simulator.AdvanceTo(context.get_time() + STEP_S)
+            t = context.get_time()
+            progress(t)
+            memory = controller.memory(ctx(controller))
+            mode_times.setdefault(memory.mode.name, t)
+            revision = float(fusion.GetOutputPort("map_revision").Eval(ctx(fusion))[0])
+            fused_now = revision > last_revision
+            V_WC = systems.velocity.get_output_port().Eval(ctx(systems.velocity))
+            camera_speed = float(np.linalg.norm(V_WC[3:]))
+            if fused_now and memory.mode == PickMode.LOOK_AROUND:
+                truth = measurement.target_truth(station, plant_context)
+                current_measure = _measure_map(systems, context, truth)
+            samples.append(
                 {
-                    "view": view,
                     "t": t,
                     "camera_speed": camera_speed,
-                    "fused": revision > revision_at_view_start,
-                    **measures.as_dict(),
-                    "baseline": baseline.as_dict(),
+                    "fused": fused_now,
+                    **current_measure.as_dict(),
                 }
             )
-        was_capturing = capturing
-        if final is None and memory.mode.value >= PickMode.PLAN_REACH.value:
-            truth = measurement.target_truth(station, plant_context)
-            final = _measure_map(systems, context, truth).as_dict()
-            final_map = fusion.GetOutputPort("map").Eval(ctx(fusion))
-        if memory.mode in (PickMode.DONE, PickMode.FAILED):
-            done_since = t if done_since is None else done_since
-            if memory.mode == PickMode.FAILED and t >= done_since + 0.5:
-                break
-            # Measurement waits (ground truth) for the released item to come to rest.
-            p_WTarget = measurement.target_truth(station, plant_context).p_WCenter
-            target_positions.append((t, p_WTarget))
-            before = [p for t_p, p in target_positions if t_p <= t - REST_WINDOW_S]
-            at_rest = measurement.pick_outcome(
-                station, plant_context, before[-1] if before else None
-            ).target_at_rest
-            if t >= done_since + MAX_SETTLE_AFTER_DONE_S or (
-                at_rest and t >= done_since + MIN_SETTLE_AFTER_DONE_S
-            ):
-                break
+            last_revision = revision
+            view = int(controller.GetOutputPort("view_index").Eval(ctx(controller))[0])
+            if view != last_view and view >= 0:
+                revision_at_view_start = revision
+                last_view = view
+            capturing = controller.GetOutputPort("capturing").Eval(ctx(controller))[0] == 1.0
+            if capturing and not was_capturing:
+                if first_view_images is None:
+                    first_view_images = _head_camera_images(station, context)
+                truth = measurement.target_truth(station, plant_context)
+                measures = _measure_map(systems, context, truth)
+                baseline = _single_view_baseline(systems, context, truth, clip_box_true_bin)
+                views.append(
+                    {
+                        "view": view,
+                        "t": t,
+                        "camera_speed": camera_speed,
+                        "fused": revision > revision_at_view_start,
+                        **measures.as_dict(),
+                        "baseline": baseline.as_dict(),
+                    }
+                )
+            was_capturing = capturing
+            if final is None and memory.mode.value >= PickMode.PLAN_REACH.value:
+                truth = measurement.target_truth(station, plant_context)
+                final = _measure_map(systems, context, truth).as_dict()
+                final_map = fusion.GetOutputPort("map").Eval(ctx(fusion))
+            if memory.mode in (PickMode.DONE, PickMode.FAILED):
+                done_since = t if done_since is None else done_since
+                if memory.mode == PickMode.FAILED and t >= done_since + 0.5:
+                    break
+                # Measurement waits (ground truth) for the released item to come to rest.
+                p_WTarget = measurement.target_truth(station, plant_context).p_WCenter
+                target_positions.append((t, p_WTarget))
+                before = [p for t_p, p in target_positions if t_p <= t - REST_WINDOW_S]
+                at_rest = measurement.pick_outcome(
+                    station, plant_context, before[-1] if before else None
+                ).target_at_rest
+                if t >= done_since + MAX_SETTLE_AFTER_DONE_S or (
+                    at_rest and t >= done_since + MIN_SETTLE_AFTER_DONE_S
+                ):
+                    break
+    except Exception as error:  # any failure inside the run is a result too
+        # Whatever broke, what was computed so far (map, views, recording) is still saved below.
+        crash = f"{type(error).__name__}: {error}"
     progress(None)
+    if recorder_lcm is not None:
+        recorder_lcm.close()
     timings["simulate_s"] = time.perf_counter() - sim_tick
     timings["sim_time_s"] = context.get_time()
     memory = controller.memory(ctx(controller))
@@ -537,39 +663,67 @@ def run_pick(
     if final is None:
         final = nan_measures.as_dict()
     baseline_best = _best_baseline(views)
+    if final_map is None:
+        # No plan was reached (a failure or a crash): save the map as it stands.
+        final_map = _try_eval(lambda: fusion.GetOutputPort("map").Eval(ctx(fusion)))
     files = []
+    output_errors: dict[str, str] = {}
     tick = time.perf_counter()
+
+    def save(name: str, write) -> None:
+        # One output failing to write must not lose the others (nor result.json).
+        try:
+            write()
+            files.append(name)
+        except Exception as error:  # recorded in result.json
+            output_errors[name] = f"{type(error).__name__}: {error}"
+
     if final_map is not None:
-        final_map.save(output_dir / "map.npz")
-        files.append("map.npz")
-    _write_views_csv(output_dir / "views.csv", views)
-    files.append("views.csv")
+        save("map.npz", lambda: final_map.save(output_dir / "map.npz"))
+    save("views.csv", lambda: _write_views_csv(output_dir / "views.csv", views))
     if first_view_images is not None:
         from shelfpick.scenarios.runner import save_views_png
 
-        save_views_png(
-            output_dir / "views.png",
-            *first_view_images,
-            title=f"{scenario.name}: the head camera at the first look-around view",
+        save(
+            "views.png",
+            lambda: save_views_png(
+                output_dir / "views.png",
+                *first_view_images,
+                title=f"{scenario.name}: the head camera at the first look-around view",
+            ),
         )
-        files.append("views.png")
-    _plot_iou_vs_time(output_dir / "iou_vs_time.png", samples, views, scenario)
-    files.append("iou_vs_time.png")
+    save(
+        "iou_vs_time.png",
+        lambda: _plot_iou_vs_time(output_dir / "iou_vs_time.png", samples, views, scenario),
+    )
     if recording:
-        station.meshcat_visualizer.StopRecording()
-        station.meshcat_visualizer.PublishRecording()
-        (output_dir / "meshcat.html").write_text(meshcat.StaticHtml())
-        files.append("meshcat.html")
+
+        def write_meshcat() -> None:
+            station.meshcat_visualizer.StopRecording()
+            station.meshcat_visualizer.PublishRecording()
+            (output_dir / "meshcat.html").write_text(meshcat.StaticHtml())
+
+        save("meshcat.html", write_meshcat)
     timings["write_outputs_s"] = time.perf_counter() - tick
     timings["total_wall_s"] = time.perf_counter() - wall_start
-    stats = fusion.GetOutputPort("fusion_stats").Eval(ctx(fusion))
+    stats = _try_eval(lambda: fusion.GetOutputPort("fusion_stats").Eval(ctx(fusion)))
+    if crash:
+        failure_reason, failure_detail = RUN_CRASHED, crash
+    elif memory.mode == PickMode.FAILED:
+        failure_reason, failure_detail = memory.failure_reason, memory.failure_detail
+    elif memory.mode != PickMode.DONE:
+        failure_reason = RUN_TIMED_OUT
+        failure_detail = f"still in {memory.mode.name} at the {max_sim_time_s:g} s time limit"
+    elif not outcome.success:
+        failure_reason, failure_detail = "not_placed", memory.failure_detail
+    else:
+        failure_reason, failure_detail = "", ""
     result = {
         "scenario": scenario.name,
         "scenario_file": scenario_file,
-        "success": bool(outcome.success and memory.mode == PickMode.DONE),
-        "failure_reason": memory.failure_reason
-        or ("" if outcome.success else "not_placed" if memory.mode == PickMode.DONE else ""),
-        "failure_detail": memory.failure_detail,
+        "success": bool(outcome.success and memory.mode == PickMode.DONE and not crash),
+        "failure_reason": failure_reason,
+        "failure_detail": failure_detail,
         "target": scenario.target.item,
         "bin": scenario.target.bin,
         "segmenter": systems.segmenter_kind,
@@ -587,15 +741,32 @@ def run_pick(
             "rpy_deg": np.rad2deg(memory.X_WShelf.rotation().ToRollPitchYaw().vector()).tolist(),
         },
         "mode_start_times_s": {key: round(value, 3) for key, value in mode_times.items()},
-        "fusion": {
+        "fusion": None
+        if stats is None
+        else {
             "frames_fused": stats.frames_fused,
             "frames_skipped": dict(stats.frames_skipped),
         },
+        "faults": dataclasses.asdict(scenario.faults) if scenario.faults.any_active() else None,
+        "sensor_frames": None
+        if systems.sensor_faults is None
+        else _try_eval(lambda: frames_counts(systems.sensor_faults, ctx(systems.sensor_faults))),
         "timings": {key: round(value, 3) for key, value in timings.items()},
+        "lcm_log": None if record_lcm is None else str(record_lcm),
         "files": [*files, "result.json"],
     }
+    if output_errors:
+        result["output_errors"] = output_errors
     (output_dir / "result.json").write_text(json.dumps(_jsonable(result), indent=2))
     return result
+
+
+def _try_eval(evaluate):
+    """``evaluate()``, or None when it raises (reading what is left after a crash)."""
+    try:
+        return evaluate()
+    except Exception:  # the crash itself is already recorded
+        return None
 
 
 def _head_camera_images(station, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -638,6 +809,13 @@ def _single_view_baseline(systems: PickSystems, context, truth, clip_box):
     station_diagram = systems.station.diagram
     depth = np.squeeze(station_diagram.GetOutputPort("depth_image").Eval(station_context).data)
     X_WC = station_diagram.GetOutputPort("X_WC").Eval(station_context)
+    if systems.sensor_faults is not None:
+        # The usual method sees the same faulty sensor as the map.
+        sensor_context = systems.sensor_faults.GetMyContextFromRoot(context)
+        depth = np.squeeze(
+            systems.sensor_faults.GetOutputPort("depth_image").Eval(sensor_context).data
+        )
+        X_WC = systems.sensor_faults.GetOutputPort("X_WC").Eval(sensor_context)
     probabilities = systems.segmenter.GetOutputPort("probabilities").Eval(
         systems.segmenter.GetMyContextFromRoot(context)
     )

@@ -35,6 +35,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
 from shelfpick.models.catalog import NUM_CLASSES, item_by_name
+from shelfpick.perception.sensor_noise import SensorFaultsConfig
 
 # APC 2016 bins held at most 10 items; more than that cannot be dropped into one bin.
 MAX_ITEMS_PER_BIN = 10
@@ -182,6 +183,39 @@ class VisualizationSpec:
     publish_period_s: float = 1.0 / 32.0
 
 
+CAMERA_SOURCE_KINDS = ("sim", "lcm", "replay")
+
+
+@dataclasses.dataclass
+class CameraSourceSpec:
+    """Where the head camera's frames come from (``docs/real_camera.md``).
+
+    Attributes:
+        kind: ``sim`` (the simulated RgbdSensor), ``lcm`` (a driver's ``lcmt_image_array`` on an
+            LCM bus, with the humanoid's joint state) or ``replay`` (a recorded LCM log).
+        lcm_url: The bus of ``lcm`` (e.g. ``udpm://239.255.76.67:7667?ttl=0``; ``memq://``).
+        log_file: The log of ``replay`` (``shelfpick run --record-lcm`` writes one).
+        image_channel: ``lcmt_image_array``: one color and one depth image.
+        state_channel: ``lcmt_drake_signal``: the humanoid's joint positions by joint name.
+        velocity_channel: ``lcmt_drake_signal``: its joint velocities by joint name.
+        rendered_images: The images were rendered by Drake's VTK (a sim recording): their
+            principal point carries the renderer's half-pixel shift. False for a real camera,
+            whose calibrated intrinsics are the ``camera`` block's.
+        sensor_timing_model: Apply the simulated sensor's RGB/depth timing model to the frames
+            (as the ``sim`` source does; a sim recording holds the renderer's synchronized
+            frames). False for a real driver, whose frames have real timing.
+    """
+
+    kind: str = "sim"
+    lcm_url: str = "memq://"
+    log_file: str = ""
+    image_channel: str = "HEAD_CAMERA_IMAGES"
+    state_channel: str = "HUMANOID_STATE"
+    velocity_channel: str = "HUMANOID_VELOCITY"
+    rendered_images: bool = True
+    sensor_timing_model: bool = True
+
+
 def _default_camera() -> CameraConfig:
     # A Kinect/Xtion-class head sensor: VGA, ~45 deg vertical field of view, 0.2-3 m depth.
     return CameraConfig(
@@ -212,7 +246,7 @@ class Scenario:
 
     Attributes:
         name: A short name, used in results.
-        random_seed: The only source of randomness (item drop poses, later the noise).
+        random_seed: The only source of randomness (item drop poses, sensor faults).
         output_dir: Where ``shelfpick run`` writes (relative to the working directory).
         X_WShelf: The shelf's pose in world.
         robot: Where the humanoid stands.
@@ -226,6 +260,9 @@ class Scenario:
         gating: Frame gating by camera motion.
         visualization: Meshcat output.
         settle_time_s: Simulated time for dropped items to come to rest before anything else.
+        faults: Sensor faults of the head camera (dropped frames, desynchronisation, depth
+            noise, missing depth, calibration offset); all off by default.
+        camera_source: Where the camera's frames come from (``sim``, ``lcm``, ``replay``).
     """
 
     name: str = "unnamed"
@@ -243,6 +280,8 @@ class Scenario:
     gating: GatingSpec = dataclasses.field(default_factory=GatingSpec)
     visualization: VisualizationSpec = dataclasses.field(default_factory=VisualizationSpec)
     settle_time_s: float = 1.0
+    faults: SensorFaultsConfig = dataclasses.field(default_factory=SensorFaultsConfig)
+    camera_source: CameraSourceSpec = dataclasses.field(default_factory=CameraSourceSpec)
 
     def X_WShelf_rigid(self) -> RigidTransform:
         """Returns ``X_WShelf`` as a RigidTransform."""
@@ -351,6 +390,11 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_map(scenario.map)
     _check_look_around(scenario.look_around)
     _check_gating(scenario.gating)
+    _check_camera_source(scenario.camera_source)
+    try:
+        scenario.faults.validate("faults")
+    except ValueError as error:
+        raise ScenarioError(str(error)) from None
     if scenario.visualization.publish_period_s <= 0:
         raise ScenarioError(
             "visualization.publish_period_s must be > 0, got "
@@ -573,6 +617,32 @@ def _check_gating(spec: GatingSpec) -> None:
         value = getattr(spec, field)
         if value < 0 or not math.isfinite(value):
             raise ScenarioError(f"gating.{field} must be >= 0, got {value!r}")
+
+
+def _check_camera_source(spec: CameraSourceSpec) -> None:
+    if spec.kind not in CAMERA_SOURCE_KINDS:
+        raise ScenarioError(
+            f"camera_source.kind must be one of {', '.join(CAMERA_SOURCE_KINDS)}, got "
+            f"{spec.kind!r}"
+        )
+    scheme = spec.lcm_url.split("://")[0] if "://" in spec.lcm_url else ""
+    if spec.kind == "lcm" and scheme not in ("udpm", "memq", "file", "tcpq"):
+        raise ScenarioError(
+            "camera_source.lcm_url must be an LCM URL (udpm://, memq://, file://, tcpq://), got "
+            f"{spec.lcm_url!r}"
+        )
+    if spec.kind == "replay" and not spec.log_file:
+        raise ScenarioError("camera_source.log_file is needed for kind 'replay'")
+    channels = {
+        "image_channel": spec.image_channel,
+        "state_channel": spec.state_channel,
+        "velocity_channel": spec.velocity_channel,
+    }
+    for field, channel in channels.items():
+        if not channel:
+            raise ScenarioError(f"camera_source.{field} must not be empty")
+    if len(set(channels.values())) != len(channels):
+        raise ScenarioError(f"camera_source channels must differ, got {channels}")
 
 
 # ---- unknown-key detection -----------------------------------------------------------------------

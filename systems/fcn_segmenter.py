@@ -35,6 +35,7 @@ class FcnSegmenter(LeafSystem):
         checkpoint_path: The checkpoint for the default ``Segmenter`` (None: the shipped one).
         num_threads: torch threads for the default ``Segmenter``.
         num_classes: N, checked against every prediction.
+        flip_average: For the default ``Segmenter``: average each frame with its mirror.
 
     Raises:
         ValueError: when ``predictor`` has no ``predict`` method or ``num_classes`` < 1.
@@ -46,6 +47,7 @@ class FcnSegmenter(LeafSystem):
         checkpoint_path: str | Path | None = None,
         num_threads: int = 2,
         num_classes: int = NUM_CLASSES,
+        flip_average: bool = False,
     ):
         super().__init__()
         if int(num_classes) != num_classes or num_classes < 1:
@@ -54,7 +56,8 @@ class FcnSegmenter(LeafSystem):
             from shelfpick.perception.segmenter import Segmenter
 
             predictor = Segmenter(checkpoint_path, num_threads=num_threads,
-                                  expected_num_classes=int(num_classes))
+                                  expected_num_classes=int(num_classes),
+                                  flip_average=flip_average)
         if not callable(getattr(predictor, "predict", None)):
             raise ValueError(f"predictor {predictor!r} has no predict(rgb) method")
         self._predictor = predictor

@@ -21,7 +21,8 @@ max_angular_speed_rad_per_s`` the frame is skipped as ``moving`` and the stillne
 once still, frames are skipped as ``dwell`` until the camera has been still for ``dwell_s``; then
 up to ``max_frames_per_still`` frames are fused (0 = every frame while still; the default 1 fuses
 each viewpoint once, so every view weighs the same). Without a clip box a frame is skipped as
-``no_clip_box``; a frame the integrator rejects (wrong sizes, bad pose) as ``bad_input``.
+``no_clip_box``; a frame the integrator rejects (wrong sizes, bad pose) or whose probabilities
+are not per-pixel distributions (``perception.input_checks``) as ``bad_input``.
 ``gate_enabled=False`` fuses every frame (for comparisons). Input ports are evaluated only when
 needed (``V_WC`` first), so a skipped frame costs no segmentation.
 
@@ -44,6 +45,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F
 
 from shelfpick.perception.camera_model import CameraIntrinsics, depth_image_to_points_W
+from shelfpick.perception.input_checks import check_probability_image
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.perception.map_integrator import integrate_frame
 
@@ -302,6 +304,8 @@ class LabelMapFusion(LeafSystem):
                                               self._config.map)
             else:
                 label_map = copy.deepcopy(state.label_map)
+            # A probability image that is no per-pixel distribution would bias every voxel.
+            check_probability_image(probabilities)
             integrate_frame(label_map, depth, probabilities, self._intrinsics, X_WC)
         except (ValueError, AttributeError) as error:
             return state, "bad_input", str(error)

@@ -74,6 +74,7 @@ class PerceptionConfig:
             code only).
         checkpoint_path: The FCN checkpoint (None: the shipped default).
         num_threads: torch threads of the FCN.
+        flip_average: Average each FCN frame with its mirror (``perception.segmenter``).
         true_label_probability: For ``"ground_truth"``.
         localizer_period_s: Period of the localizer's hold update.
         visualizer_publish_period_s: How often the visualizer checks the map.
@@ -88,6 +89,7 @@ class PerceptionConfig:
     segmenter: str = "fcn"
     checkpoint_path: str | None = None
     num_threads: int = 2
+    flip_average: bool = False
     true_label_probability: float = 0.9
     localizer_period_s: float = 1.0 / 30.0
     visualizer_publish_period_s: float = 0.1
@@ -208,7 +210,8 @@ def add_perception(
     if config.segmenter == "fcn":
         segmenter = builder.AddNamedSystem(
             "fcn_segmenter",
-            FcnSegmenter(predictor, config.checkpoint_path, config.num_threads, num_labels),
+            FcnSegmenter(predictor, config.checkpoint_path, config.num_threads, num_labels,
+                         flip_average=config.flip_average),
         )
         builder.Connect(color, segmenter.GetInputPort("color_image"))
     else:

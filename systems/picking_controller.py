@@ -15,8 +15,9 @@ Modes (a :class:`PickMode` in abstract state)::
   reach IK on a planning model with the estimated shelf.
 * APPROACH / GRASP / LIFT / RETRACT / PLACE: joint trajectories; the fingers close past the
   item's faces so the PD squeezes; grip is judged from the robot's own finger joints only: fully
-  closed after closing = nothing held (``grasp_failed``), closing further while carrying =
-  ``dropped``.
+  closed after closing = nothing held (``grasp_failed``), closing further while carrying = the
+  item slipped out: open, back to the grasp pose and grasp again (``drop_retries`` times, once by
+  default), then ``dropped``.
 
 Inputs: ``humanoid_state`` ([q, v] of the humanoid), ``X_WShelf`` (RigidTransform) and
 ``shelf_status`` (any object with a ``source`` attribute, e.g. ``ShelfLocalizerStatus``),
@@ -126,6 +127,9 @@ class PickingControllerConfig:
         release_s: Time to open the fingers over the tote, and wait.
         empty_gap_m: A finger gap (both fingers) below this after closing means nothing is held.
         drop_gap_m: The gap closing this much while carrying means the item slipped out.
+        drop_retries: How many times a slipped item is grasped again (from the same plan: the
+            fingers open, the hand goes back to the grasp pose, closes and lifts) before the pick
+            fails as ``dropped``.
         update_period_s: The state machine's period.
         grasp: Grasp decision numbers.
         reach: Reach IK numbers.
@@ -148,6 +152,7 @@ class PickingControllerConfig:
     release_s: float = 1.0
     empty_gap_m: float = 0.008
     drop_gap_m: float = 0.012
+    drop_retries: int = 1
     update_period_s: float = 0.01
     grasp: GraspConfig = dataclasses.field(default_factory=GraspConfig)
     reach: ReachConfig = dataclasses.field(default_factory=ReachConfig)
@@ -170,6 +175,13 @@ class PickingControllerConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"PickingControllerConfig.{name} must be > 0, got {value!r}")
+        if isinstance(self.drop_retries, bool) or int(self.drop_retries) != self.drop_retries or (
+            self.drop_retries < 0
+        ):
+            raise ValueError(
+                "PickingControllerConfig.drop_retries must be an integer >= 0, got "
+                f"{self.drop_retries!r}"
+            )
         if self.speed_fraction > 1:
             raise ValueError(
                 f"PickingControllerConfig.speed_fraction must be <= 1, got {self.speed_fraction}"
@@ -204,6 +216,8 @@ class _Memory:
     gripper_ramp_start_s: float = 0.0
     gripper_ramp_s: float = 0.0
     grip_gap_m: float = float("nan")
+    drop_retries_used: int = 0
+    first_drop_detail: str = ""
     log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
 
 
@@ -454,12 +468,18 @@ class PickingController(LeafSystem):
             if t >= memory.phase_start_s + config.close_s + config.grip_check_s:
                 gap = self._finger_gap(q, memory.arm)
                 if gap < config.empty_gap_m:
-                    self._fail(
-                        memory,
-                        t,
-                        GRASP_FAILED,
-                        f"the fingers closed to a {gap * 1000:.1f} mm gap: nothing between them",
-                    )
+                    empty = f"the fingers closed to a {gap * 1000:.1f} mm gap: nothing between them"
+                    if memory.drop_retries_used:
+                        # The item slipped out and the retry found nothing where it was.
+                        self._fail(
+                            memory,
+                            t,
+                            DROPPED,
+                            f"{memory.first_drop_detail}; after {memory.drop_retries_used} "
+                            f"retry grasp(s) {empty}",
+                        )
+                    else:
+                        self._fail(memory, t, GRASP_FAILED, empty)
                     return
                 memory.grip_gap_m = gap
                 memory.log.append((t, f"grip gap {gap:.4f} m"))
@@ -471,13 +491,19 @@ class PickingController(LeafSystem):
         ):
             gap = self._finger_gap(q, memory.arm)
             if gap < memory.grip_gap_m - config.drop_gap_m or gap < config.empty_gap_m:
-                self._fail(
-                    memory,
-                    t,
-                    DROPPED,
+                detail = (
                     f"the finger gap closed from {memory.grip_gap_m * 1000:.1f} to "
-                    f"{gap * 1000:.1f} mm during {mode.name}",
+                    f"{gap * 1000:.1f} mm during {mode.name}"
                 )
+                if memory.drop_retries_used < config.drop_retries:
+                    self._retry_grasp(memory, t, mode, detail)
+                else:
+                    if memory.drop_retries_used:
+                        detail = (
+                            f"{memory.first_drop_detail}; after {memory.drop_retries_used} "
+                            f"retry grasp(s) {detail}"
+                        )
+                    self._fail(memory, t, DROPPED, detail)
                 return
             if t < memory.trajectory.end_time():
                 return
@@ -502,6 +528,33 @@ class PickingController(LeafSystem):
         elif mode == PickMode.PLACE and memory.phase == "release":
             if t >= memory.phase_start_s + config.release_s:
                 self._set_mode(memory, t, PickMode.DONE)
+
+    def _retry_grasp(self, memory: _Memory, t: float, mode: PickMode, detail: str) -> None:
+        """The item slipped out (the robot felt its fingers close): open, go back to the grasp
+        pose of the same plan along the way the hand came, and grasp again."""
+        memory.drop_retries_used += 1
+        if not memory.first_drop_detail:
+            memory.first_drop_detail = detail
+        memory.log.append(
+            (t, f"slipped: {detail}; retry {memory.drop_retries_used} of "
+                f"{self._config.drop_retries}")
+        )
+        plan = memory.plan
+        q_now, _ = self._commanded_q(memory, t)
+        if mode == PickMode.LIFT:
+            waypoints = [q_now, plan.q_grasp]  # straight back down
+        elif mode == PickMode.RETRACT:
+            waypoints = [q_now, *plan.q_approach, plan.q_grasp]
+        else:  # carrying to the tote: back to the shelf, raise, and approach again
+            q_raise = np.array(plan.q_pregrasp)
+            for name in BASE_JOINTS:
+                q_raise[self._index[name]] = plan.q_retract[self._index[name]]
+            waypoints = [q_now, plan.q_retract, q_raise, plan.q_pregrasp, *plan.q_approach,
+                         plan.q_grasp]
+        self._set_mode(memory, t, PickMode.APPROACH)
+        memory.phase = ""
+        memory.trajectory = self._trajectory(t, waypoints)
+        self._ramp_gripper(memory, t, plan.grasp.finger_open_m, self._config.close_s)
 
     def _ramp_gripper(self, memory: _Memory, t: float, target_m: float, duration_s: float):
         memory.gripper_from_m = self._gripper_at(memory, t)

@@ -1,4 +1,4 @@
-"""ShelfLocalizer: the shelf's pose (and every bin's clip box) from the checkerboard on its base.
+"""ShelfLocalizer: the shelf's pose (and every bin's clip box) from the checkerboards on its front.
 
 A thin Drake adapter over :func:`shelfpick.perception.checkerboard_localization.localize_shelf`.
 
@@ -10,13 +10,20 @@ Ports:
   empty when no estimate exists yet), ``target_bin_box_W`` (the ``BinBox`` of the constructor's
   ``target_bin``, or None), ``status`` (:class:`ShelfLocalizerStatus`).
 
-The board is low on the shelf's base, so it is out of frame in most look-around views (checked by
-rendering). The localizer therefore *holds* its last good estimate in abstract state: a periodic
-unrestricted update (``update_period_s``, the camera rate) stores every frame's estimate that
-found the board. Outputs come from the current frame when the board is visible in it, else from
-the held estimate (``status.source == "held"``), else nothing (``"none"``: ``X_WShelf`` is the
-identity and ``bin_boxes_W`` is empty). Outputs are computed on demand from the inputs and the
-state, so they are cached by Drake and cost nothing when nobody evaluates them.
+Every board the frame shows as a whole enters one PnP (``status.boards`` names them); the strip
+and base-top boards put at least one in each of the 48 look-around views of bins G, H, I and K
+at 640 x 480 (checked by rendering), and none is in frame when the head looks elsewhere.
+
+Searching a 640 x 480 frame for all the boards costs a few hundred milliseconds, so with a
+``update_period_s`` the search runs only in the periodic unrestricted update, and not again while
+the camera has not moved since the last search (``RESEARCH_MOTION_M``, ``RESEARCH_MOTION_DEG``:
+the shelf is fixed, so the same pose sees the same boards). The update stores that search's
+result and *holds* the last good estimate in abstract state; the outputs are pure functions of
+that state (the last search's result when it found a board, ``status.source == "frame"``, else the
+held estimate, ``"held"``, else nothing, ``"none"``: ``X_WShelf`` is the identity and
+``bin_boxes_W`` is empty), so evaluating them (the map fusion's clip box, at the camera rate)
+costs nothing. With ``update_period_s=None`` there is no state update and the outputs come from
+searching the current input frame on demand (cached by Drake on the inputs).
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from shelfpick.perception.checkerboard_localization import (
     CheckerboardLocalizerConfig,
     LocalizationResult,
     localize_shelf,
+    pose_error,
 )
 
 
@@ -43,13 +51,15 @@ class ShelfLocalizerStatus:
     """What the localizer's outputs are based on.
 
     Attributes:
-        visible: Whether the board was found in the current frame.
+        visible: Whether a board was found in the searched frame (the last search's with an
+            ``update_period_s``, else the current input frame).
         source: ``"frame"`` (this frame's estimate), ``"held"`` (the last good one) or
             ``"none"``.
-        reason: The current frame's outcome (why not visible, or ``"pnp+depth"`` ...).
-        reprojection_error_px: The current frame's PnP error (NaN when not found).
-        depth_points: Depth points of the current frame's plane fit.
+        reason: The searched frame's outcome (why not visible, or ``"pnp+depth"`` ...).
+        reprojection_error_px: The searched frame's PnP error (NaN when not found).
+        depth_points: Depth points of the searched frame's plane fit.
         held_time_s: When the held estimate was taken (NaN when none is held).
+        boards: Names of the boards found in the searched frame.
     """
 
     visible: bool
@@ -58,12 +68,21 @@ class ShelfLocalizerStatus:
     reprojection_error_px: float = float("nan")
     depth_points: int = 0
     held_time_s: float = float("nan")
+    boards: tuple[str, ...] = ()
+
+
+# The periodic update searches again only when the camera moved more than this since the last
+# search.
+RESEARCH_MOTION_M = 0.002
+RESEARCH_MOTION_DEG = 0.2
 
 
 @dataclasses.dataclass(frozen=True)
 class _Held:
     X_WShelf: RigidTransform | None = None
     time_s: float = float("nan")
+    last_result: LocalizationResult | None = None
+    last_X_WC: RigidTransform | None = None
 
 
 class ShelfLocalizer(LeafSystem):
@@ -98,6 +117,7 @@ class ShelfLocalizer(LeafSystem):
         self._config = config if config is not None else CheckerboardLocalizerConfig()
         self._config.validate()
         self._target_bin = target_bin
+        self._searches_in_update = update_period_s is not None
 
         self._color_port = self.DeclareAbstractInputPort(
             "color_image", AbstractValue.Make(ImageRgba8U())
@@ -115,10 +135,10 @@ class ShelfLocalizer(LeafSystem):
             prerequisites_of_calc={self.all_input_ports_ticket()},
         )
         self._frame_result = frame_result
-        estimate_prerequisites = {
-            frame_result.ticket(),
-            self.abstract_state_ticket(self._held_index),
-        }
+        held_ticket = self.abstract_state_ticket(self._held_index)
+        estimate_prerequisites = (
+            {held_ticket} if self._searches_in_update else {frame_result.ticket(), held_ticket}
+        )
         self.DeclareAbstractOutputPort(
             "X_WShelf",
             lambda: AbstractValue.Make(RigidTransform()),
@@ -167,8 +187,13 @@ class ShelfLocalizer(LeafSystem):
         )
 
     def _estimate(self, context: Context) -> tuple[RigidTransform | None, ShelfLocalizerStatus]:
-        result: LocalizationResult = self._frame_result.Eval(context)
         held: _Held = context.get_abstract_state(self._held_index).get_value()
+        if not self._searches_in_update:
+            result: LocalizationResult = self._frame_result.Eval(context)
+        elif held.last_result is not None:
+            result = held.last_result
+        else:
+            result = LocalizationResult(False, "not searched yet (no periodic update has run)")
         if result.visible:
             X_WShelf, source = result.X_WShelf, "frame"
         elif held.X_WShelf is not None:
@@ -182,6 +207,7 @@ class ShelfLocalizer(LeafSystem):
             reprojection_error_px=result.reprojection_error_px,
             depth_points=result.depth_points,
             held_time_s=held.time_s,
+            boards=result.boards_found,
         )
         return X_WShelf, status
 
@@ -207,8 +233,15 @@ class ShelfLocalizer(LeafSystem):
         output.set_value(self._estimate(context)[1])
 
     def _update_held(self, context: Context, state: State) -> None:
+        held: _Held = context.get_abstract_state(self._held_index).get_value()
+        X_WC = self._X_WC_port.Eval(context)
+        if held.last_result is not None and held.last_X_WC is not None:
+            moved_m, moved_deg = pose_error(X_WC, held.last_X_WC)
+            if moved_m <= RESEARCH_MOTION_M and moved_deg <= RESEARCH_MOTION_DEG:
+                return
         result: LocalizationResult = self._frame_result.Eval(context)
         if result.visible:
-            state.get_mutable_abstract_state(self._held_index).set_value(
-                _Held(result.X_WShelf, context.get_time())
-            )
+            held = _Held(result.X_WShelf, context.get_time(), result, X_WC)
+        else:
+            held = dataclasses.replace(held, last_result=result, last_X_WC=X_WC)
+        state.get_mutable_abstract_state(self._held_index).set_value(held)

@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from shelfpick.models.shelf import CHECKERBOARD
+from shelfpick.models.shelf import CHECKERBOARD, STRIP_BOARDS
 from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.checkerboard_localization import (
     RENDERED_PIXEL_OFFSET_PX,
     CheckerboardLocalizerConfig,
     board_points_Board,
+    detect_boards,
     detect_corners,
     localize_shelf,
     pose_error,
@@ -159,3 +160,39 @@ def test_rendered_image_intrinsics_shift_the_principal_point_only():
     assert shifted.cx == INTRINSICS.cx + RENDERED_PIXEL_OFFSET_PX
     assert shifted.cy == INTRINSICS.cy + RENDERED_PIXEL_OFFSET_PX
     assert (shifted.fx, shifted.fy, shifted.width) == (INTRINSICS.fx, INTRINSICS.fy, 320)
+
+
+def _strip_board_image(board, square_px=10, origin=(150, 200)):
+    """A fronto-parallel gray image of a strip board: plate margins as in the model."""
+    cols, rows = board.squares
+    px_per_m = square_px / board.square_size_m
+    margin_row = int(round(board.margin_m[0] * px_per_m))
+    margin_column = max(2, int(round(board.margin_m[1] * px_per_m)))
+    gray = np.full((480, 640), 60, dtype=np.uint8)
+    x0, y0 = origin
+    gray[y0 - margin_column : y0 + rows * square_px + margin_column,
+         x0 - margin_row : x0 + cols * square_px + margin_row] = 250
+    for j in range(rows):
+        for i in range(cols):
+            if (i + j) % 2 == 0:
+                gray[y0 + j * square_px : y0 + (j + 1) * square_px,
+                     x0 + i * square_px : x0 + (i + 1) * square_px] = 10
+    return gray
+
+
+def test_strip_board_is_identified_by_its_corner_count_not_a_smaller_pattern_inside():
+    small, large = STRIP_BOARDS[3], STRIP_BOARDS[1]  # 10x3 and 14x3 inner corners
+    assert small.inner_corners == (10, 3) and large.inner_corners == (14, 3)
+    gray = _strip_board_image(large)
+    detections = detect_boards(gray, (small, large))
+    assert [d.board.name for d in detections] == [large.name]
+    corners = detections[0].corners_px
+    assert corners.shape == (42, 2)
+    # First corner at the black top-left square: one square right and down of the board's corner.
+    np.testing.assert_allclose(corners[0], [150 + 10 - 0.5, 200 + 10 - 0.5], atol=0.6)
+    # Searched alone, the smaller pattern found inside the larger board is rejected.
+    assert detect_boards(gray, (small,)) == []
+    # The small board on its own is found.
+    assert [d.board.name for d in detect_boards(_strip_board_image(small), (small, large))] == [
+        small.name
+    ]

@@ -47,6 +47,21 @@ def test_segment_fills_the_shells_box_down_to_the_floor_except_free_space_and_ot
     assert not solid[:, :, 6:].any() and not solid[18, 18, 0]
 
 
+def test_background_voxels_on_the_targets_top_do_not_cut_its_columns():
+    # The target's top at z = 5 over x 2..5, y 3..6, but two of its voxels segmented as
+    # background (label 0): the columns under them are still the target's (nothing lies under
+    # the bin's background), while the same voxels labelled as another item cut their columns.
+    top = [(x, y, 5) for x in range(2, 6) for y in range(3, 7)]
+    mislabelled = [(3, 4, 5), (4, 5, 5)]
+    target_top = [cell for cell in top if cell not in mislabelled]
+    with_background = map_with({TARGET: target_top, 0: mislabelled})
+    solid = target_segment_mask(with_background, TARGET, complete=True)
+    assert solid.sum() == 96
+    assert solid[3, 4, :6].all() and solid[4, 5, :6].all()
+    with_item = map_with({TARGET: target_top, OTHER: mislabelled})
+    assert target_segment_mask(with_item, TARGET, complete=True).sum() == 96 - 12
+
+
 def test_empty_map_gives_an_empty_segment():
     label_map = map_with({OTHER: [(1, 1, 1)]})
     assert not target_segment_mask(label_map, TARGET, complete=True).any()
@@ -77,3 +92,29 @@ def test_run_arguments_parse_with_their_defaults():
     assert args.max_sim_time == 120.0
     with pytest.raises(SystemExit):
         parser.parse_args(["--segmenter", "cnn"])
+
+
+def test_sensor_faults_sit_between_the_camera_and_perception_only_when_on():
+    from pathlib import Path
+
+    from shelfpick.scenarios.pick_runner import build_pick_diagram
+    from shelfpick.scenarios.schema import load_scenario
+
+    scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "paper_dumbbell.yaml")
+    scenario.camera.width, scenario.camera.height = 32, 24
+    clean = build_pick_diagram(scenario, segmenter="oracle")
+    assert clean.sensor_faults is None
+    assert not clean.diagram.HasSubsystemNamed("sensor_faults")
+    scenario.faults.depth_noise_k_per_m = 0.0016
+    scenario.faults.extra_rgb_depth_lag_frames = 2
+    faulty = build_pick_diagram(scenario, segmenter="oracle")
+    assert faulty.diagram.GetSubsystemByName("sensor_faults") is faulty.sensor_faults
+    timing = faulty.diagram.GetSubsystemByName("rgbd_timing")
+    assert timing.config.lag_frames == 3  # the sensor's one frame + two
+    # Perception reads the faulty frames: the timing model's inputs come from the fault system.
+    connections = faulty.diagram.connection_map()
+    sources = {
+        connections[(timing, timing.GetInputPort(name).get_index())]
+        for name in ("color_image", "depth_image", "X_WC")
+    }
+    assert {system.get_name() for system, _ in sources} == {"sensor_faults"}

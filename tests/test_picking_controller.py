@@ -174,9 +174,52 @@ def test_fingers_closing_while_carrying_is_dropped(planned):
     command = alone.controller.GetOutputPort("gripper_command").Eval(alone.context)[0]
     assert command == pytest.approx(memory.plan.grasp.finger_closed_m)
     alone.set_fingers("right", 0.06)  # the gap closes by 3 cm: the item slipped out
-    memory = alone.advance_until({PickMode.FAILED, PickMode.DONE}, 30.0)
+    # Retry once: the fingers open, the hand goes back down to the grasp pose and closes again.
+    memory = alone.advance_until({PickMode.APPROACH, PickMode.FAILED}, 30.0)
+    assert memory.mode == PickMode.APPROACH and memory.drop_retries_used == 1
+    assert any("slipped: the finger gap closed from 150.0 to 120.0 mm" in entry
+               for _, entry in memory.log)
+    command = alone.controller.GetOutputPort("gripper_command").Eval(alone.context)[0]
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 40.0)
+    opened = alone.controller.GetOutputPort("gripper_command").Eval(alone.context)[0]
+    assert opened > command  # it opened again (and has just begun to close)
+    memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 50.0)
+    assert memory.mode == PickMode.LIFT and memory.grip_gap_m == pytest.approx(0.12)
+    alone.set_fingers("right", 0.04)  # slips out again: 120 -> 80 mm
+    memory = alone.advance_until({PickMode.FAILED, PickMode.DONE}, 60.0)
     assert memory.failure_reason == DROPPED
-    assert "150.0 to 120.0 mm" in memory.failure_detail
+    assert "150.0 to 120.0 mm during LIFT; after 1 retry grasp(s)" in memory.failure_detail
+    assert "120.0 to 80.0 mm" in memory.failure_detail
+
+
+def test_slipped_item_not_found_by_the_retry_is_dropped_not_grasp_failed(planned):
+    points, centroid = planned
+    alone = Alone(no_look_config(), points, centroid)
+    alone.simulator.Initialize()
+    alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
+    alone.set_fingers("right", 0.075)
+    assert alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 20.0).mode == PickMode.LIFT
+    alone.set_fingers("right", 0.06)
+    assert alone.advance_until({PickMode.APPROACH}, 30.0).mode == PickMode.APPROACH
+    alone.set_fingers("right", 0.001)  # the item fell away: the retry closes on nothing
+    memory = alone.advance_until({PickMode.FAILED, PickMode.LIFT}, 50.0)
+    assert memory.failure_reason == DROPPED
+    assert "after 1 retry grasp(s) the fingers closed to a 2.0 mm gap" in memory.failure_detail
+
+
+def test_without_retries_a_slip_is_dropped_at_once(planned):
+    points, centroid = planned
+    alone = Alone(no_look_config(drop_retries=0), points, centroid)
+    alone.simulator.Initialize()
+    alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
+    alone.set_fingers("right", 0.075)
+    alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 20.0)
+    alone.set_fingers("right", 0.06)
+    memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH}, 30.0)
+    assert memory.failure_reason == DROPPED
+    assert memory.failure_detail == "the finger gap closed from 150.0 to 120.0 mm during LIFT"
+    with pytest.raises(ValueError, match="drop_retries"):
+        PickingControllerConfig(drop_retries=-1).validate()
 
 
 @pytest.mark.slow

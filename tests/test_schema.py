@@ -177,3 +177,26 @@ def test_the_readme_scenario_example_loads():
         "cherokee_easy_tee_shirt",
         "crayola_24_ct",
     ]
+
+
+def test_sensor_faults_load_and_default_to_off(tmp_path):
+    assert not load_scenario(default_scenario_path()).faults.any_active()
+    path = tmp_path / "faults.yaml"
+    path.write_text(
+        DEFAULT_TEXT
+        + "\nfaults:\n  dropped_frame_probability: 0.3\n  depth_noise_k_per_m: 0.0016\n"
+        "  calibration_rpy_deg: [0.0, 0.5, 0.0]\n"
+    )
+    faults = load_scenario(path).faults
+    assert faults.dropped_frame_probability == 0.3 and faults.depth_noise_k_per_m == 0.0016
+    assert faults.calibration_rpy_deg == [0.0, 0.5, 0.0] and faults.missing_depth_fraction == 0
+
+
+def test_bad_sensor_fault_is_named(tmp_path):
+    path = tmp_path / "faults.yaml"
+    path.write_text(DEFAULT_TEXT + "\nfaults:\n  dropped_frame_probability: 1.5\n")
+    with pytest.raises(ScenarioError, match=r"faults.dropped_frame_probability must be in \[0, 1"):
+        load_scenario(path)
+    path.write_text(DEFAULT_TEXT + "\nfaults:\n  drop_probability: 0.3\n")
+    with pytest.raises(ScenarioError, match="unknown key 'faults.drop_probability'"):
+        load_scenario(path)

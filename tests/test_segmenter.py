@@ -47,6 +47,20 @@ def test_inference_scale_follows_training_width(tmp_path):
     assert Segmenter(tmp_path / "net.pt", inference_scale=0.5).predict(rgb).shape == (48, 64, 40)
 
 
+def test_flip_average_is_the_mean_of_the_frame_and_its_mirror(tmp_path):
+    path = _save_checkpoint(tmp_path / "net.pt", image_width=64)
+    rgb = np.random.default_rng(2).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    plain = Segmenter(path, num_threads=1)
+    averaged = Segmenter(path, num_threads=1, flip_average=True).predict(rgb)
+    mirrored = plain.predict(np.ascontiguousarray(rgb[:, ::-1]))[:, ::-1]
+    np.testing.assert_allclose(averaged, 0.5 * (plain.predict(rgb) + mirrored), atol=1e-5)
+    np.testing.assert_allclose(averaged.sum(axis=2), 1.0, atol=1e-5)
+    # Averaging with the mirror makes the output mirror-equivariant.
+    np.testing.assert_allclose(
+        Segmenter(path, num_threads=1, flip_average=True).predict(
+            np.ascontiguousarray(rgb[:, ::-1]))[:, ::-1], averaged, atol=1e-5)
+
+
 def test_missing_corrupt_and_wrong_checkpoints_name_the_file(tmp_path):
     missing = tmp_path / "missing.pt"
     with pytest.raises(FileNotFoundError, match="missing.pt"):
@@ -79,7 +93,7 @@ def test_shipped_default_checkpoint_loads_and_segments_a_full_frame():
     segmenter = Segmenter()
     assert segmenter.num_classes == 40
     assert segmenter.config["model"] == "fcn8s"
-    # Recorded by the evaluation on the seed-1 validation split (see MODEL_CARD.md).
+    # Recorded by the evaluation on the training datasets' validation splits (MODEL_CARD.md).
     assert segmenter.val_metrics["pixel_accuracy"] >= 0.95
     assert segmenter.val_metrics["num_images"] >= 200
     probabilities = segmenter.predict(np.full((480, 640, 3), 128, dtype=np.uint8))
@@ -87,9 +101,12 @@ def test_shipped_default_checkpoint_loads_and_segments_a_full_frame():
     np.testing.assert_allclose(probabilities.sum(axis=2), 1.0, atol=1e-4)
 
 
-@pytest.mark.xfail(strict=True, reason="acceptance goal not met yet: shipped FCN-8s reaches mean "
-                   "IU 0.54 on validation (goal 0.60); see MODEL_CARD.md. Remove this mark when "
-                   "a longer-trained checkpoint is shipped.")
-def test_shipped_default_checkpoint_meets_the_mean_iu_goal():
+def test_shipped_default_checkpoint_meets_the_accuracy_and_mean_iu_goals():
+    # Recorded in the checkpoint by the evaluations of MODEL_CARD.md: the whole validation splits
+    # of the training datasets, and a test set rendered with a seed never used in training.
     segmenter = Segmenter()
     assert segmenter.val_metrics["mean_iu"] >= 0.60
+    test_metrics = torch.load(DEFAULT_CHECKPOINT, weights_only=True)["test_metrics"]
+    assert test_metrics["num_images"] >= 200
+    assert test_metrics["pixel_accuracy"] >= 0.95
+    assert test_metrics["mean_iu"] >= 0.60

@@ -22,10 +22,13 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from shelfpick.models.shelf import (
     BIN_NAMES,
     CHECKERBOARD,
+    CHECKERBOARDS,
     SHELF_BODY_NAME,
+    STRIP_BOARDS,
     add_shelf,
     bin_inner_box,
     bin_inner_box_W,
+    checkerboard_boxes,
     checkerboard_corners_Shelf,
     shelf_boxes,
 )
@@ -176,3 +179,37 @@ def test_rendered_checkerboard_found_where_the_corners_say():
     projected = np.stack([u, v], axis=1)
     errors = np.linalg.norm(image_corners.reshape(-1, 2) - projected, axis=1)
     assert errors.max() < 1.5, errors.max()
+
+
+def test_strip_boards_flush_on_the_strips_distinct_and_coplanar():
+    patterns = [board.inner_corners for board in CHECKERBOARDS]
+    assert len(set(patterns)) == len(patterns)  # a detection names its board
+    assert CHECKERBOARDS[0] is CHECKERBOARD
+    face_x = CHECKERBOARD.X_ShelfBoard.translation()[0]
+    for board in STRIP_BOARDS:
+        cols, rows = board.inner_corners
+        # No 180-degree symmetry (odd x even squares); too wide to fit inside the 8 x 5 board.
+        assert (cols + 1 + rows + 1) % 2 == 1 and cols > CHECKERBOARD.inner_corners[0]
+        np.testing.assert_allclose(board.corners_Shelf()[:, 0], face_x)
+        # The row margins hold the end check: at least a square of plate beyond the squares.
+        assert board.margin_m[0] >= board.square_size_m
+    plates = {b.name: b for b in checkerboard_boxes() if b.name.endswith("_plate")}
+    assert sorted(plates) == sorted(f"{board.name}_plate" for board in CHECKERBOARDS)
+    strips = {b.name: b for b in shelf_boxes() if b.name.startswith("lip_")}
+    for name, strip in (("strip_def", strips["lip_DEF"]), ("strip_ghi", strips["lip_GHI"])):
+        for side in ("left", "right"):
+            plate = plates[f"{name}_{side}_plate"]
+            # Inside the strip's height: nothing narrows the bin openings above and below.
+            assert plate.lower_m[2] >= strip.lower_m[2] - 1e-9
+            assert plate.upper_m[2] <= strip.upper_m[2] + 1e-9
+            # A 2 mm plate on the strip's front face, within the pod's width.
+            np.testing.assert_allclose(plate.lower_m[0], strip.upper_m[0])
+            assert plate.upper_m[0] - plate.lower_m[0] == pytest.approx(0.002)
+            assert -0.44 < plate.lower_m[1] and plate.upper_m[1] < 0.44
+    for plate in plates.values():
+        for bin_name in BIN_NAMES:
+            box = bin_inner_box(bin_name)
+            center = box.X_ShelfBin.translation()
+            assert not _boxes_overlap(
+                center - box.size_m / 2, center + box.size_m / 2, plate.lower_m, plate.upper_m
+            ), (plate.name, bin_name)
