@@ -164,6 +164,26 @@ def choose_arm(centroid_W: np.ndarray, X_WBase: RigidTransform) -> str:
     return "left" if p_BaseCentroid[1] >= 0.0 else "right"
 
 
+TOP_LAYER_MIN_FRACTION = 0.005
+LAYER_TOLERANCE_M = 0.001
+
+
+def item_top_z(z: np.ndarray, min_fraction: float = TOP_LAYER_MIN_FRACTION) -> float:
+    """The height of the segment's top: the highest voxel layer that holds at least
+    ``min_fraction`` of its voxels (within ``LAYER_TOLERANCE_M`` of one another).
+
+    A few stray voxels above the surface must not raise the top: the palm-over-the-item decision
+    below flips on one 5 mm layer (Kinect-class depth noise put 11 of the tee shirt's 9,515
+    voxels one layer above its top, and the hand then grasped 9 cm short of the centroid, near
+    the shirt's front edge, and lost it on the way to the tote). A real top layer holds far more
+    (0.5-17 % in the scenarios' maps), and then the result is the plain maximum.
+    """
+    z = np.sort(np.asarray(z, dtype=float))
+    count = max(1, int(np.ceil(min_fraction * z.size)))
+    kth_highest = z[-count]
+    return float(z[z <= kth_highest + LAYER_TOLERANCE_M].max())
+
+
 def _check_points(target_points_W: np.ndarray) -> np.ndarray:
     points = np.asarray(target_points_W, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
@@ -230,8 +250,8 @@ def decide_grasp(
     extent_along_closing = points_Bin @ closing_Bin
     # Voxel centers: the item's faces lie half a voxel beyond; the caller's voxels are small.
     item_width_m = float(extent_along_closing.max() - extent_along_closing.min())
-    item_height_m = float(points_Bin[:, 2].max() - points_Bin[:, 2].min())
     item_bottom_z_Bin = float(points_Bin[:, 2].min())
+    item_height_m = float(item_top_z(points_Bin[:, 2]) - item_bottom_z_Bin)
     item_front_x_Bin = float(points_Bin[:, 0].max())
 
     max_gap_m = 2 * GRIPPER_OPEN_M

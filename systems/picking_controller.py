@@ -16,8 +16,9 @@ Modes (a :class:`PickMode` in abstract state)::
 * APPROACH / GRASP / LIFT / RETRACT / PLACE: joint trajectories; the fingers close past the
   item's faces so the PD squeezes; grip is judged from the robot's own finger joints only: fully
   closed after closing = nothing held (``grasp_failed``), closing further while carrying = the
-  item slipped out: open, back to the grasp pose and grasp again (``drop_retries`` times, once by
-  default), then ``dropped``.
+  item slipped out: while lifting or retracting (back into its bin) open, go back to the grasp
+  pose and grasp again (``drop_retries`` times, once by default), then ``dropped``; on the way
+  to the tote ``dropped`` at once.
 
 Inputs: ``humanoid_state`` ([q, v] of the humanoid), ``X_WShelf`` (RigidTransform) and
 ``shelf_status`` (any object with a ``source`` attribute, e.g. ``ShelfLocalizerStatus``),
@@ -126,10 +127,14 @@ class PickingControllerConfig:
         grip_check_s: Hold after closing before the grip is judged.
         release_s: Time to open the fingers over the tote, and wait.
         empty_gap_m: A finger gap (both fingers) below this after closing means nothing is held.
-        drop_gap_m: The gap closing this much while carrying means the item slipped out.
-        drop_retries: How many times a slipped item is grasped again (from the same plan: the
-            fingers open, the hand goes back to the grasp pose, closes and lifts) before the pick
-            fails as ``dropped``.
+        drop_gap_m: The gap closing this much while carrying means the item slipped out. A
+            firm grip on a compliant item settles by up to ~13 mm while it is carried (measured
+            on the tee shirt: 166.4 -> 153.3 mm with the item still held), so this is well above.
+        drop_retries: How many times an item that slipped out while lifting or retracting (so it
+            fell back into its bin) is grasped again (from the same plan: the fingers open, the
+            hand goes back to the grasp pose, closes and lifts) before the pick fails as
+            ``dropped``. A slip on the way to the tote is ``dropped`` at once: the item is no
+            longer where the plan grasps.
         update_period_s: The state machine's period.
         grasp: Grasp decision numbers.
         reach: Reach IK numbers.
@@ -151,7 +156,7 @@ class PickingControllerConfig:
     grip_check_s: float = 0.4
     release_s: float = 1.0
     empty_gap_m: float = 0.008
-    drop_gap_m: float = 0.012
+    drop_gap_m: float = 0.025
     drop_retries: int = 1
     update_period_s: float = 0.01
     grasp: GraspConfig = dataclasses.field(default_factory=GraspConfig)
@@ -495,7 +500,7 @@ class PickingController(LeafSystem):
                     f"the finger gap closed from {memory.grip_gap_m * 1000:.1f} to "
                     f"{gap * 1000:.1f} mm during {mode.name}"
                 )
-                if memory.drop_retries_used < config.drop_retries:
+                if mode != PickMode.PLACE and memory.drop_retries_used < config.drop_retries:
                     self._retry_grasp(memory, t, mode, detail)
                 else:
                     if memory.drop_retries_used:
@@ -543,14 +548,8 @@ class PickingController(LeafSystem):
         q_now, _ = self._commanded_q(memory, t)
         if mode == PickMode.LIFT:
             waypoints = [q_now, plan.q_grasp]  # straight back down
-        elif mode == PickMode.RETRACT:
+        else:  # RETRACT: back in along the way out
             waypoints = [q_now, *plan.q_approach, plan.q_grasp]
-        else:  # carrying to the tote: back to the shelf, raise, and approach again
-            q_raise = np.array(plan.q_pregrasp)
-            for name in BASE_JOINTS:
-                q_raise[self._index[name]] = plan.q_retract[self._index[name]]
-            waypoints = [q_now, plan.q_retract, q_raise, plan.q_pregrasp, *plan.q_approach,
-                         plan.q_grasp]
         self._set_mode(memory, t, PickMode.APPROACH)
         memory.phase = ""
         memory.trajectory = self._trajectory(t, waypoints)

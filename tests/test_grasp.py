@@ -13,6 +13,7 @@ from shelfpick.planning.grasp import (
     choose_arm,
     decide_grasp,
     hand_drop_below_tool_m,
+    item_top_z,
     place_tool_position_W,
 )
 
@@ -86,6 +87,28 @@ def test_flat_item_is_grasped_at_its_centroid_under_a_pitched_hand():
     # ... and the palm then passes over the shirt, so the tool goes to the centroid's depth.
     assert p_grasp[0] == pytest.approx(centroid[0])
     assert grasp.finger_open_m == pytest.approx(GRIPPER_OPEN_M)  # 0.17 + 2 x 0.02 > 0.20: capped
+
+
+def test_a_few_stray_voxels_above_a_flat_item_do_not_move_its_grasp():
+    size = (0.24, 0.17, 0.03)
+    centroid, _ = on_floor("bin_H", (-0.04, -0.035), size)
+    points = box_points(centroid, size)  # 343 points in 7 layers
+    clean = decide_grasp(points, centroid, X_WShelf, "bin_H", X_WBase)
+    # One stray point 5 mm above the top (under 0.5 % of the segment): the same grasp.
+    stray = np.vstack([points, centroid + [0.0, 0.0, size[2] / 2 + 0.005]])
+    noisy = decide_grasp(stray, centroid, X_WShelf, "bin_H", X_WBase)
+    np.testing.assert_allclose(noisy.X_WToolGrasp.translation(), clean.X_WToolGrasp.translation())
+    assert noisy.item_height_m == pytest.approx(clean.item_height_m)
+
+
+def test_item_top_is_the_highest_layer_holding_enough_voxels():
+    layers = np.repeat([0.0, 0.005, 0.010], [100, 100, 100])
+    assert item_top_z(layers) == pytest.approx(0.010)  # a full top layer is the top
+    assert item_top_z(np.append(layers, 0.015)) == pytest.approx(0.010)  # 1 of 301: stray
+    # Within a millimeter is one layer: its highest voxel is the top.
+    assert item_top_z(np.append(layers, [0.0101, 0.0102])) == pytest.approx(0.0102)
+    assert item_top_z(np.append(layers, np.full(5, 0.015))) == pytest.approx(0.015)  # 5 of 305
+    assert item_top_z(np.array([0.02])) == pytest.approx(0.02)
 
 
 def test_item_wider_than_the_open_gripper_is_refused_with_its_width():

@@ -207,6 +207,31 @@ def test_slipped_item_not_found_by_the_retry_is_dropped_not_grasp_failed(planned
     assert "after 1 retry grasp(s) the fingers closed to a 2.0 mm gap" in memory.failure_detail
 
 
+def test_a_slip_on_the_way_to_the_tote_is_dropped_without_a_retry(planned):
+    points, centroid = planned
+    alone = Alone(no_look_config(), points, centroid)  # one retry allowed
+    alone.simulator.Initialize()
+    alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
+    alone.set_fingers("right", 0.075)
+    assert alone.advance_until({PickMode.PLACE, PickMode.FAILED}, 30.0).mode == PickMode.PLACE
+    alone.set_fingers("right", 0.05)  # the gap closes by 5 cm over the way to the tote
+    memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH, PickMode.DONE}, 40.0)
+    assert memory.failure_reason == DROPPED and memory.drop_retries_used == 0
+    assert memory.failure_detail == "the finger gap closed from 150.0 to 100.0 mm during PLACE"
+
+
+def test_a_grip_that_settles_by_a_centimeter_is_no_slip(planned):
+    points, centroid = planned
+    alone = Alone(no_look_config(), points, centroid)
+    alone.simulator.Initialize()
+    alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
+    alone.set_fingers("right", 0.075)
+    alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 20.0)
+    alone.set_fingers("right", 0.0685)  # 150 -> 137 mm: a compliant item settling in the grip
+    memory = alone.advance_until({PickMode.PLACE, PickMode.FAILED, PickMode.APPROACH}, 30.0)
+    assert memory.mode == PickMode.PLACE and memory.drop_retries_used == 0
+
+
 def test_without_retries_a_slip_is_dropped_at_once(planned):
     points, centroid = planned
     alone = Alone(no_look_config(drop_retries=0), points, centroid)
