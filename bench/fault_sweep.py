@@ -4,7 +4,7 @@ Usage:
     python bench/fault_sweep.py [--scenarios NAME_OR_YAML ...] [--faults NAME ...] [--jobs 2]
         [--out out/fault_sweep] [--segmenter fcn] [--reuse] [--meshcat] [--list]
 
-Each (scenario, fault) runs ``shelfpick.scenarios.pick_runner.run_pick`` (about 2-4 minutes of
+Each (scenario, fault) runs ``shelfpick.scenarios.pick_runner.run`` (about 2-4 minutes of
 wall time each on 2 cores) with the scenario's own seed and the fault's settings in its
 ``faults:`` (see ``shelfpick.perception.sensor_noise.SensorFaultsConfig``); the clean run of
 each scenario always runs too, as the reference. Prints a table (pick success, failure reason,
@@ -24,6 +24,10 @@ import multiprocessing
 import sys
 import time
 from pathlib import Path
+
+from shelfpick.perception.sensor_noise import SensorFaultsConfig
+from shelfpick.scenarios.pick_runner import PickOptions, run
+from shelfpick.scenarios.schema import load_scenario, validate_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_SCENARIOS = ("paper_tee_shirt", "paper_dumbbell", "paper_pencil_cup")
@@ -75,22 +79,18 @@ def scenario_path(name: str) -> Path:
 
 def run_one(scenario_file: str, fault: str, out: str, segmenter: str, meshcat: bool) -> dict:
     """Runs one pick (in a worker process) and returns its summary row."""
-    from shelfpick.perception.sensor_noise import SensorFaultsConfig
-    from shelfpick.scenarios.pick_runner import run_pick
-    from shelfpick.scenarios.schema import load_scenario, validate_scenario
-
     scenario = load_scenario(scenario_file)
     scenario.faults = SensorFaultsConfig(**FAULTS[fault][0])
     validate_scenario(scenario)
     start = time.perf_counter()
-    result = run_pick(
-        scenario,
-        Path(out),
+    options = PickOptions(
+        output_dir=Path(out),
         use_meshcat=meshcat,
         segmenter=segmenter,
         scenario_file=scenario_file,
         show_progress=False,
     )
+    result = run(scenario=scenario, options=options)
     return summarize(scenario.name, fault, result, time.perf_counter() - start)
 
 
@@ -115,8 +115,6 @@ def summarize(scenario: str, fault: str, result: dict, wall_s: float | None = No
 
 def reusable(out: Path, fault: str) -> dict | None:
     """The stored result of ``out`` when it ran with ``fault``'s settings, else None."""
-    from shelfpick.perception.sensor_noise import SensorFaultsConfig
-
     path = out / "result.json"
     if not path.is_file():
         return None
@@ -165,6 +163,32 @@ def markdown_table(rows: list[dict]) -> str:
     return header + "\n".join(lines) + "\n"
 
 
+def run_jobs(jobs: list[tuple], num_jobs: int) -> list[dict]:
+    """Runs the picks in ``num_jobs`` worker processes; a run that cannot start is a row too."""
+    rows = []
+    start = time.perf_counter()
+    # spawn: every run gets a fresh interpreter (no forked Drake/torch threads).
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(num_jobs, mp_context=context) as pool:
+        futures = {pool.submit(run_one, *job): job for job in jobs}
+        for future in concurrent.futures.as_completed(futures):
+            scenario_file, fault, out, *_ = futures[future]
+            try:
+                row = future.result()
+            except Exception as error:  # a run that could not even start: a row all the same
+                row = summarize(Path(scenario_file).stem, fault, {
+                    "failure_reason": "crashed",
+                    "failure_detail": f"{type(error).__name__}: {error}",
+                })
+            rows.append(row)
+            status = "success" if row["success"] else f"FAILED ({row['failure_reason']})"
+            print(f"done {row['scenario']} / {fault}: {status}, box IU {_fmt(row['box_iou'])}, "
+                  f"centroid error {_fmt(row['centroid_error_m'], 1000, 1)} mm "
+                  f"[{time.perf_counter() - start:.0f} s]", flush=True)
+
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=list(PAPER_SCENARIOS))
@@ -208,25 +232,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 jobs.append((str(path), fault, str(out), args.segmenter, args.meshcat))
     print(f"{len(jobs)} run(s) to do with {args.jobs} job(s)", flush=True)
-    start = time.perf_counter()
-    # spawn: every run gets a fresh interpreter (no forked Drake/torch threads).
-    context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(args.jobs, mp_context=context) as pool:
-        futures = {pool.submit(run_one, *job): job for job in jobs}
-        for future in concurrent.futures.as_completed(futures):
-            scenario_file, fault, out, *_ = futures[future]
-            try:
-                row = future.result()
-            except Exception as error:  # a run that could not even start: a row all the same
-                row = summarize(Path(scenario_file).stem, fault, {
-                    "failure_reason": "crashed",
-                    "failure_detail": f"{type(error).__name__}: {error}",
-                })
-            rows.append(row)
-            status = "success" if row["success"] else f"FAILED ({row['failure_reason']})"
-            print(f"done {row['scenario']} / {fault}: {status}, box IU {_fmt(row['box_iou'])}, "
-                  f"centroid error {_fmt(row['centroid_error_m'], 1000, 1)} mm "
-                  f"[{time.perf_counter() - start:.0f} s]", flush=True)
+    rows.extend(run_jobs(jobs, args.jobs))
 
     order = {fault: index for index, fault in enumerate(FAULTS)}
     scenario_order = {stem: index for index, stem in enumerate(paths)}

@@ -14,7 +14,7 @@ OctoMap on the same frame's 307,200 world points, already converted to float64):
 * ``a_target_1mm``: target-only map, 1 mm voxels, no carving, log-odds only (``count_hits``
   off, like OctoMap's tree; hit counting adds one random memory access per hit voxel, about
   10 % here), vs ``OcTree.updateNodes``.
-* ``b_labels40_5mm_carve``: 40 labels, 5 mm, projective carving and shadow bookkeeping, vs
+* ``b_labels40_5mm_carve``: 40 labels, 5 mm, projective carving, vs
   ``OcTree.insertPointCloud`` (ray casting from the camera origin, binary occupancy).
 * ``c_labels40_10mm_carve``: the same at 10 mm.
 
@@ -42,6 +42,7 @@ Run:
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import resource
@@ -64,13 +65,13 @@ from shelfpick.perception.camera_model import (
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.perception.map_integrator import integrate_frame
 
+TARGET_LABEL = 5
 CASES = {
     "a_target_1mm": {
         "config": {
             "voxel_size_m": 0.001,
-            "target_label": 5,
+            "target_only": True,
             "carve_free_space": False,
-            "track_shadows": False,
             # Log-odds alone, as OctoMap's tree keeps them (hit counting on: see the docstring).
             "count_hits": False,
         },
@@ -124,7 +125,7 @@ def bin_scene():
     ]
     floor_z = inset_m
     items = [
-        SceneBox(pose([0.25, 0.04, floor_z + 0.05], yaw=0.4), (0.12, 0.09, 0.10), 5),
+        SceneBox(pose([0.25, 0.04, floor_z + 0.05], yaw=0.4), (0.12, 0.09, 0.10), TARGET_LABEL),
         SceneBox(pose([0.15, -0.08, floor_z + 0.04], yaw=-0.2), (0.08, 0.06, 0.08), 12),
         SceneBox(pose([0.36, -0.03, floor_z + 0.06]), (0.06, 0.20, 0.12), 22),
         SceneBox(pose([0.10, 0.09, floor_z + 0.015], yaw=0.1), (0.20, 0.10, 0.03), 19),
@@ -199,21 +200,86 @@ def peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+@dataclasses.dataclass
+class Frames:
+    """The synthetic frames of a case: camera poses, depth images and label images."""
+
+    poses: list
+    depths: list
+    label_images: list
+
+
+def render_frames(scene, num_frames):
+    """Renders the scene from the jittered camera poses."""
+    frames = Frames(camera_poses(num_frames), [], [])
+    for X_WC in frames.poses:
+        frame = render_boxes(
+            scene, INTRINSICS, X_WC, num_labels=NUM_LABELS, make_probabilities=False
+        )
+        frames.depths.append(frame.depth)
+        frames.label_images.append(frame.label_image)
+    return frames
+
+
+def time_ours(X_WBin, config, frames, probabilities):
+    """Fuses every frame into a new map; returns it and the per-frame wall and CPU times."""
+    label_map = LabelOccupancyMap(X_WBin, BIN_SIZE_M, config, target_label=TARGET_LABEL)
+    times, cpu_times = [], []
+    for index, X_WC in enumerate(frames.poses):
+        image = probabilities.make(frames.label_images[index], index)
+        start, cpu_start = time.perf_counter(), time.thread_time()
+        integrate_frame(label_map, frames.depths[index], image, INTRINSICS, X_WC)
+        cpu_times.append(time.thread_time() - cpu_start)
+        times.append(time.perf_counter() - start)
+    return label_map, times, cpu_times
+
+
+def time_ray_sampling(label_map, frames, num_frames):
+    """Seconds per frame of carving by numpy ray sampling, on the first ``num_frames``."""
+    config = label_map.config
+    if not config.carve_free_space:
+        return []
+    margin_m = config.carve_margin_voxels * config.voxel_size_m
+    seconds = []
+    for index in range(num_frames):
+        points_W, _ = depth_image_to_points_W(frames.depths[index], INTRINSICS, frames.poses[index])
+        start = time.perf_counter()
+        ray_sampling_free_voxels(label_map.grid, points_W, frames.poses[index][:3, 3], margin_m)
+        seconds.append(time.perf_counter() - start)
+    return seconds
+
+
+def time_octomap(method, voxel_size_m, frames, lazy_eval):
+    """OctoMap on the frames' world points; returns the per-frame wall and CPU times."""
+    # Optional (a dev dependency), and imported only after our map's peak memory is read.
+    import octomap
+
+    tree = octomap.OcTree(voxel_size_m)
+    times, cpu_times = [], []
+    for index, X_WC in enumerate(frames.poses):
+        points_W, _ = depth_image_to_points_W(frames.depths[index], INTRINSICS, X_WC)
+        points_W = np.ascontiguousarray(points_W, dtype=np.float64)
+        origin = np.ascontiguousarray(X_WC[:3, 3], dtype=np.float64)
+        start, cpu_start = time.perf_counter(), time.thread_time()
+        if method == "updateNodes":
+            tree.updateNodes(points_W, True, lazy_eval=lazy_eval)
+        else:
+            tree.insertPointCloud(points_W, origin, maxrange=-1.0, lazy_eval=lazy_eval)
+        if lazy_eval:
+            tree.updateInnerOccupancy()  # query-ready after each frame, as our map is
+        cpu_times.append(time.thread_time() - cpu_start)
+        times.append(time.perf_counter() - start)
+    return times, cpu_times
+
+
 def run_case(name, num_frames, ray_sampling_frames=0):
     """Runs one case; returns its figures (see the module docstring)."""
     case = CASES[name]
     X_WBin, scene = bin_scene()
-    poses = camera_poses(num_frames)
-    depths, label_images = [], []
-    for X_WC in poses:
-        frame = render_boxes(
-            scene, INTRINSICS, X_WC, num_labels=NUM_LABELS, make_probabilities=False
-        )
-        depths.append(frame.depth)
-        label_images.append(frame.label_image)
+    frames = render_frames(scene, num_frames)
     probabilities = ProbabilityImages()
-    probabilities.make(label_images[0], 0)
-    points_W, _ = depth_image_to_points_W(depths[0], INTRINSICS, poses[0])
+    probabilities.make(frames.label_images[0], 0)
+    points_W, _ = depth_image_to_points_W(frames.depths[0], INTRINSICS, frames.poses[0])
     fraction_in_box = float(points_in_box_mask(points_W, X_WBin, BIN_SIZE_M).mean())
     num_points = int(points_W.shape[0])
     del points_W
@@ -225,56 +291,17 @@ def run_case(name, num_frames, ray_sampling_frames=0):
     compile_kernels()
     jit_warmup_s = time.perf_counter() - start
 
-    def time_ours():
-        label_map = LabelOccupancyMap(X_WBin, BIN_SIZE_M, config)
-        times, cpu_times = [], []
-        for index, X_WC in enumerate(poses):
-            image = probabilities.make(label_images[index], index)
-            start, cpu_start = time.perf_counter(), time.thread_time()
-            integrate_frame(label_map, depths[index], image, INTRINSICS, X_WC)
-            cpu_times.append(time.thread_time() - cpu_start)
-            times.append(time.perf_counter() - start)
-        return label_map, times, cpu_times
-
     # Ours first, alone: its peak memory is read before OctoMap is even imported.
-    label_map, ours_s, ours_cpu_s = time_ours()
+    label_map, ours_s, ours_cpu_s = time_ours(X_WBin, config, frames, probabilities)
     ours_rss = peak_rss_mb()
-    target_voxels = int(label_map.occupied_flat_indices(5).size)
-
-    ray_sampling_s = []
-    if config.carve_free_space:
-        margin_m = config.carve_margin_voxels * config.voxel_size_m
-        for index in range(ray_sampling_frames):
-            points_W, _ = depth_image_to_points_W(depths[index], INTRINSICS, poses[index])
-            start = time.perf_counter()
-            ray_sampling_free_voxels(label_map.grid, points_W, poses[index][:3, 3], margin_m)
-            ray_sampling_s.append(time.perf_counter() - start)
+    target_voxels = int(label_map.occupied_flat_indices(TARGET_LABEL).size)
+    ray_sampling_s = time_ray_sampling(label_map, frames, ray_sampling_frames)
     del label_map
 
-    import octomap
-
-    def time_octomap(lazy_eval):
-        tree = octomap.OcTree(config.voxel_size_m)
-        times, cpu_times = [], []
-        for index, X_WC in enumerate(poses):
-            points_W, _ = depth_image_to_points_W(depths[index], INTRINSICS, X_WC)
-            points_W = np.ascontiguousarray(points_W, dtype=np.float64)
-            origin = np.ascontiguousarray(X_WC[:3, 3], dtype=np.float64)
-            start, cpu_start = time.perf_counter(), time.thread_time()
-            if case["octomap"] == "updateNodes":
-                tree.updateNodes(points_W, True, lazy_eval=lazy_eval)
-            else:
-                tree.insertPointCloud(points_W, origin, maxrange=-1.0, lazy_eval=lazy_eval)
-            if lazy_eval:
-                tree.updateInnerOccupancy()  # query-ready after each frame, as our map is
-            cpu_times.append(time.thread_time() - cpu_start)
-            times.append(time.perf_counter() - start)
-        return times, cpu_times
-
-    eager_s, eager_cpu_s = time_octomap(lazy_eval=False)
-    lazy_s, _ = time_octomap(lazy_eval=True)
+    eager_s, eager_cpu_s = time_octomap(case["octomap"], config.voxel_size_m, frames, False)
+    lazy_s, _ = time_octomap(case["octomap"], config.voxel_size_m, frames, True)
     # Ours again after OctoMap: the median over both runs evens out a drift of the machine's load.
-    label_map, ours_again_s, ours_again_cpu_s = time_ours()
+    label_map, ours_again_s, ours_again_cpu_s = time_ours(X_WBin, config, frames, probabilities)
     ours_s += ours_again_s
     ours_cpu_s += ours_again_cpu_s
 

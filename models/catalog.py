@@ -7,9 +7,11 @@ that needs an item's name, label id, stand-in shape, size, mass or color asks he
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 BACKGROUND_LABEL = 0
@@ -90,8 +92,6 @@ def item_by_name(name: str) -> CatalogItem:
     for item in load_catalog():
         if item.name == name:
             return item
-    import difflib
-
     close = difflib.get_close_matches(name, item_names(), n=3)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
     raise KeyError(f"unknown item {name!r}: not in the 39-item catalog{hint}")
@@ -103,3 +103,42 @@ def item_by_label(label: int) -> CatalogItem:
         if item.label == label:
             return item
     raise KeyError(f"unknown label id {label!r}: catalog ids are 1..{NUM_CLASSES - 1}")
+
+
+def label_palette_rgb(num_labels: int = NUM_CLASSES) -> np.ndarray:
+    """The project's one label palette: (num_labels, 3) uint8, indexed by label id.
+
+    Gray for the background, each catalog item's main color for its label, and a deterministic
+    hue cycle for labels beyond the catalog. Where a label's color is already an earlier label's
+    (two items of the same color), it is darkened until it differs, so no two labels look alike.
+    """
+    palette = np.zeros((num_labels, 3), dtype=np.uint8)
+    palette[0] = (128, 128, 128)
+    used = {tuple(palette[0])}
+    for label in range(1, num_labels):
+        try:
+            rgb = np.asarray(item_by_label(label).colors[0], dtype=float)
+        except KeyError:
+            rgb = np.asarray(_hsv_to_rgb((label * 0.618034) % 1.0, 0.8, 0.9))
+        color = np.clip(np.round(rgb * 255.0), 0, 255)
+        while tuple(color.astype(np.uint8)) in used:
+            color = np.floor(color * 0.8)
+        palette[label] = color
+        used.add(tuple(palette[label]))
+    return palette
+
+
+def _hsv_to_rgb(hue: float, saturation: float, value: float) -> tuple[float, float, float]:
+    sector = int(hue * 6.0) % 6
+    fraction = hue * 6.0 - int(hue * 6.0)
+    p = value * (1 - saturation)
+    q = value * (1 - fraction * saturation)
+    t = value * (1 - (1 - fraction) * saturation)
+    return [
+        (value, t, p),
+        (q, value, p),
+        (p, value, t),
+        (p, q, value),
+        (t, p, value),
+        (value, p, q),
+    ][sector]

@@ -18,6 +18,10 @@ from pathlib import Path
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from shelfpick.models import humanoid, items, shelf
+from shelfpick.models.catalog import item_names
+from shelfpick.models.items import composite_spatial_inertia
+
 MODELS_DIR = Path(__file__).resolve().parent
 SDF_VERSION = "1.9"
 
@@ -164,8 +168,6 @@ def box_inertia_about_center(mass_kg: float, size_m: np.ndarray) -> np.ndarray:
 
 
 def shelf_sdf() -> str:
-    from shelfpick.models import shelf
-
     lines = []
     structure = shelf.shelf_boxes()
     lower = np.min([b.lower_m for b in structure], axis=0)
@@ -251,8 +253,6 @@ def revolved_profile_obj(profile: Iterable[tuple[float, float]], segments: int =
 
 def item_sdf(name: str) -> tuple[str, dict[str, str]]:
     """Returns (SDF text, {mesh file name: OBJ text}) of one catalog item."""
-    from shelfpick.models import items
-
     M_BBo_B = items.item_spatial_inertia(name)
     mass = M_BBo_B.get_mass()
     p_BoBcm_B = M_BBo_B.get_com()
@@ -291,8 +291,6 @@ def item_sdf(name: str) -> tuple[str, dict[str, str]]:
 
 
 def write_items() -> list[Path]:
-    from shelfpick.models.catalog import item_names
-
     directory = MODELS_DIR / "items"
     directory.mkdir(exist_ok=True)
     written = []
@@ -312,9 +310,6 @@ def write_items() -> list[Path]:
 
 
 def humanoid_sdf() -> str:
-    from shelfpick.models import humanoid
-    from shelfpick.models.items import composite_spatial_inertia
-
     parents = {joint.child: joint for joint in humanoid.JOINTS}
     parts = []
     for link in humanoid.LINKS:

@@ -81,47 +81,67 @@ def sample_drop_poses(
     max_height = 2 * half_bin[2] - drop_height_m - margin_m
     for i in order:
         name = item_names[i]
-        half_item = item_half_extents_m(name)
-        choices = _resting_orientations(name, max_height)
-        weights = np.array([w for _, w in choices])
-        pose = None
-        for attempt in range(2 * max_tries):
-            R_tilt = choices[rng.choice(len(choices), p=weights / weights.sum())][0]
-            # Long items only fit near-aligned with the bin's depth or width axis.
-            yaw = (
-                rng.uniform(-np.pi, np.pi)
-                if attempt < max_tries // 2
-                else rng.choice([0.0, np.pi / 2]) + rng.uniform(-0.1, 0.1)
-            )
-            R_BinItem = RotationMatrix.MakeZRotation(yaw) @ R_tilt
-            half_aabb = np.abs(R_BinItem.matrix()) @ half_item
-            room = half_bin[:2] - half_aabb[:2] - margin_m
-            if np.any(room < 0) or 2 * half_aabb[2] > max_height:
-                continue
-            xy = rng.uniform(-room, room)
-            bottom = -half_bin[2] + drop_height_m
-            overlapping = [
-                (c, h)
-                for c, h in placed
-                if np.all(np.abs(xy - c[:2]) < h[:2] + half_aabb[:2] + margin_m)
-            ]
-            if overlapping:
-                if attempt < max_tries:
-                    continue
-                bottom = max(c[2] + h[2] for c, h in overlapping) + drop_height_m
-            center = np.array([xy[0], xy[1], bottom + half_aabb[2]])
-            if center[2] + half_aabb[2] > half_bin[2] - margin_m:
-                continue
-            placed.append((center, half_aabb))
-            pose = RigidTransform(R_BinItem, center)
-            break
+        pose = _place_item(
+            rng, name, half_bin, placed, max_height, drop_height_m, margin_m, max_tries
+        )
         if pose is None:
             raise ValueError(
-                f"item {name!r} (dims {2 * half_item} m) does not fit in {bin_box_W.name} "
-                f"(size {bin_box_W.size_m} m) next to the {len(placed)} items already placed"
+                f"item {name!r} (dims {2 * item_half_extents_m(name)} m) does not fit in "
+                f"{bin_box_W.name} (size {bin_box_W.size_m} m) next to the {len(placed)} items "
+                "already placed"
             )
         poses[i] = bin_box_W.X_ShelfBin @ pose
     return [poses[i] for i in range(len(item_names))]
+
+
+def _place_item(
+    rng: np.random.Generator,
+    name: str,
+    half_bin: np.ndarray,
+    placed: list[tuple[np.ndarray, np.ndarray]],
+    max_height: float,
+    drop_height_m: float,
+    margin_m: float,
+    max_tries: int,
+) -> RigidTransform | None:
+    """Samples ``X_BinItem`` of one item clear of ``placed`` and appends its box to ``placed``.
+
+    Returns:
+        The pose, or None when no try fitted.
+    """
+    half_item = item_half_extents_m(name)
+    choices = _resting_orientations(name, max_height)
+    weights = np.array([w for _, w in choices])
+    for attempt in range(2 * max_tries):
+        R_tilt = choices[rng.choice(len(choices), p=weights / weights.sum())][0]
+        # Long items only fit near-aligned with the bin's depth or width axis.
+        yaw = (
+            rng.uniform(-np.pi, np.pi)
+            if attempt < max_tries // 2
+            else rng.choice([0.0, np.pi / 2]) + rng.uniform(-0.1, 0.1)
+        )
+        R_BinItem = RotationMatrix.MakeZRotation(yaw) @ R_tilt
+        half_aabb = np.abs(R_BinItem.matrix()) @ half_item
+        room = half_bin[:2] - half_aabb[:2] - margin_m
+        if np.any(room < 0) or 2 * half_aabb[2] > max_height:
+            continue
+        xy = rng.uniform(-room, room)
+        bottom = -half_bin[2] + drop_height_m
+        overlapping = [
+            (c, h)
+            for c, h in placed
+            if np.all(np.abs(xy - c[:2]) < h[:2] + half_aabb[:2] + margin_m)
+        ]
+        if overlapping:
+            if attempt < max_tries:
+                continue
+            bottom = max(c[2] + h[2] for c, h in overlapping) + drop_height_m
+        center = np.array([xy[0], xy[1], bottom + half_aabb[2]])
+        if center[2] + half_aabb[2] > half_bin[2] - margin_m:
+            continue
+        placed.append((center, half_aabb))
+        return RigidTransform(R_BinItem, center)
+    return None
 
 
 def add_bin_contents(

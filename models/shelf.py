@@ -190,12 +190,28 @@ class ShelfBox:
 
 def shelf_boxes() -> list[ShelfBox]:
     """Returns every box of the shelf structure (not the checkerboard), in the shelf frame."""
+    boxes = _body_boxes()
+    for sign, side in ((-1.0, "left"), (1.0, "right")):
+        boxes += _side_boxes(sign, side)
+    boxes.append(
+        ShelfBox(
+            "top_bar",
+            (FRONT_FACE_X_M - 0.03, -SHELF_WIDTH_M / 2, SHELF_HEIGHT_M - 0.03),
+            (FRONT_FACE_X_M, SHELF_WIDTH_M / 2, SHELF_HEIGHT_M),
+            SHELF_TRIM_RGBA,
+        )
+    )
+    return boxes + _row_boxes() + _feet_boxes()
+
+
+def _body_boxes() -> list[ShelfBox]:
+    """The pod's rear block, base, back panel, roof and roof fascia."""
     half_w = SHELF_WIDTH_M / 2
     rear_x = BIN_BACK_X_M - WALL_THICKNESS_M
     bins_bottom_z = ROWS[-1][1]
     bins_top_z = ROWS[0][3]
     roof_top_z = bins_top_z + ROOF_THICKNESS_M
-    boxes = [
+    return [
         # The pod's other half (its other faces) behind the back panel.
         ShelfBox(
             "rear_block",
@@ -222,50 +238,51 @@ def shelf_boxes() -> list[ShelfBox]:
             SHELF_TRIM_RGBA,
         ),
     ]
-    for sign, side in ((-1.0, "left"), (1.0, "right")):
-        y_pair = sorted((sign * _SIDE_WALL_INNER_Y_M, sign * _SIDE_WALL_OUTER_Y_M))
-        boxes.append(
-            ShelfBox(
-                f"{side}_wall",
-                (rear_x, y_pair[0], bins_bottom_z),
-                (FRONT_FACE_X_M, y_pair[1], roof_top_z),
-            )
-        )
-        flange_y = sorted((sign * (_SIDE_WALL_INNER_Y_M - SIDE_FLANGE_WIDTH_M), sign * half_w))
-        boxes.append(
-            ShelfBox(
-                f"{side}_flange",
-                (BIN_FRONT_X_M, flange_y[0], bins_bottom_z),
-                (FRONT_FACE_X_M, flange_y[1], roof_top_z),
-                SHELF_TRIM_RGBA,
-            )
-        )
-        divider_y = sorted((sign * _MIDDLE_HALF_WIDTH_M, sign * _DIVIDER_OUTER_Y_M))
-        boxes.append(
-            ShelfBox(
-                f"{side}_divider",
-                (BIN_BACK_X_M, divider_y[0], bins_bottom_z),
-                (FRONT_FACE_X_M, divider_y[1], bins_top_z),
-            )
-        )
-        # Slender posts and a top bar frame the pod's upper part.
-        post_y = sorted((sign * (half_w - 0.03), sign * half_w))
-        boxes.append(
-            ShelfBox(
-                f"{side}_upper_post",
-                (FRONT_FACE_X_M - 0.03, post_y[0], roof_top_z),
-                (FRONT_FACE_X_M, post_y[1], SHELF_HEIGHT_M),
-                SHELF_TRIM_RGBA,
-            )
-        )
-    boxes.append(
+
+
+def _side_boxes(sign: float, side: str) -> list[ShelfBox]:
+    """One side's wall, flange, divider and upper post (``sign`` -1 left, +1 right)."""
+    half_w = SHELF_WIDTH_M / 2
+    rear_x = BIN_BACK_X_M - WALL_THICKNESS_M
+    bins_bottom_z = ROWS[-1][1]
+    bins_top_z = ROWS[0][3]
+    roof_top_z = bins_top_z + ROOF_THICKNESS_M
+    y_pair = sorted((sign * _SIDE_WALL_INNER_Y_M, sign * _SIDE_WALL_OUTER_Y_M))
+    flange_y = sorted((sign * (_SIDE_WALL_INNER_Y_M - SIDE_FLANGE_WIDTH_M), sign * half_w))
+    divider_y = sorted((sign * _MIDDLE_HALF_WIDTH_M, sign * _DIVIDER_OUTER_Y_M))
+    post_y = sorted((sign * (half_w - 0.03), sign * half_w))
+    return [
         ShelfBox(
-            "top_bar",
-            (FRONT_FACE_X_M - 0.03, -half_w, SHELF_HEIGHT_M - 0.03),
-            (FRONT_FACE_X_M, half_w, SHELF_HEIGHT_M),
+            f"{side}_wall",
+            (rear_x, y_pair[0], bins_bottom_z),
+            (FRONT_FACE_X_M, y_pair[1], roof_top_z),
+        ),
+        ShelfBox(
+            f"{side}_flange",
+            (BIN_FRONT_X_M, flange_y[0], bins_bottom_z),
+            (FRONT_FACE_X_M, flange_y[1], roof_top_z),
             SHELF_TRIM_RGBA,
-        )
-    )
+        ),
+        ShelfBox(
+            f"{side}_divider",
+            (BIN_BACK_X_M, divider_y[0], bins_bottom_z),
+            (FRONT_FACE_X_M, divider_y[1], bins_top_z),
+        ),
+        # Slender posts and a top bar frame the pod's upper part.
+        ShelfBox(
+            f"{side}_upper_post",
+            (FRONT_FACE_X_M - 0.03, post_y[0], roof_top_z),
+            (FRONT_FACE_X_M, post_y[1], SHELF_HEIGHT_M),
+            SHELF_TRIM_RGBA,
+        ),
+    ]
+
+
+def _row_boxes() -> list[ShelfBox]:
+    """Each row's board (under the rows above the lowest) and its lip strip."""
+    half_w = SHELF_WIDTH_M / 2
+    rear_x = BIN_BACK_X_M - WALL_THICKNESS_M
+    boxes = []
     for row, (bins, floor_z, lip_top_z, _) in enumerate(ROWS):
         row_tag = "".join(name[-1] for name in bins)
         if row + 1 < len(ROWS):
@@ -289,6 +306,13 @@ def shelf_boxes() -> list[ShelfBox]:
                 SHELF_TRIM_RGBA,
             )
         )
+    return boxes
+
+
+def _feet_boxes() -> list[ShelfBox]:
+    """The four feet at the pod's corners."""
+    half_w = SHELF_WIDTH_M / 2
+    boxes = []
     for sign_x, sign_y, corner in ((1, 1, "fr"), (1, -1, "fl"), (-1, 1, "br"), (-1, -1, "bl")):
         x_edge = FRONT_FACE_X_M if sign_x > 0 else -BIN_FRONT_X_M
         x_pair = sorted((x_edge, x_edge - sign_x * 0.10))

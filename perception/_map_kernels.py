@@ -19,8 +19,7 @@ several whole-array passes. These kernels do the same in loops:
 
 The logit between the sums and the update stays in numpy (a SIMD log, faster than a scalar log
 per voxel). Against the numpy version, a target-only map differs only where a voxel held 3 or
-more points in a frame: its mean was summed in another order, a float32 rounding (measured:
-2 of 617,267 log-odds values differed, by at most 4.8e-7, after 24 frames of the benchmark).
+more points in a frame: its mean was summed in another order, a float32 rounding.
 
 Kernels are compiled on first use and cached on disk (``cache=True``: next to this file, or in
 numba's user-wide cache folder when the package folder is read-only; when neither is writable

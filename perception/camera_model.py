@@ -23,6 +23,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from pydrake.systems.sensors import CameraInfo
 
 _ROTATION_TOLERANCE = 1e-5
 
@@ -133,8 +134,6 @@ class CameraIntrinsics:
         Raises:
             ValueError: naming the value when it is neither.
         """
-        from pydrake.systems.sensors import CameraInfo
-
         if isinstance(intrinsics, CameraInfo):
             return CameraIntrinsics.from_camera_info(intrinsics)
         if not isinstance(intrinsics, CameraIntrinsics):
@@ -144,7 +143,7 @@ class CameraIntrinsics:
         return intrinsics
 
     @staticmethod
-    def from_camera_info(camera_info) -> CameraIntrinsics:
+    def from_camera_info(camera_info: CameraInfo) -> CameraIntrinsics:
         """Converts a ``pydrake.systems.sensors.CameraInfo``."""
         return CameraIntrinsics(
             width=int(camera_info.width()),
@@ -155,10 +154,8 @@ class CameraIntrinsics:
             cy=float(camera_info.center_y()),
         )
 
-    def to_camera_info(self):
+    def to_camera_info(self) -> CameraInfo:
         """Returns the equivalent ``pydrake.systems.sensors.CameraInfo``."""
-        from pydrake.systems.sensors import CameraInfo
-
         return CameraInfo(
             width=self.width,
             height=self.height,

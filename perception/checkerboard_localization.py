@@ -4,35 +4,28 @@ The shelf carries several boards (``models/shelf.py`` ``CHECKERBOARDS``): the la
 base and small strip boards on the front strips between rows, each with a distinct inner-corner
 count, all in one plane. Pipeline for one RGB-D frame (``localize_shelf``):
 
-1. **Detect** every board (``detect_boards``). Each board's pattern is searched in the whole gray
-   image (OpenCV ``findChessboardCorners``); the strip boards' 9 mm squares are too small for
-   the detector's whole-image binarization among the bins' dark openings, so the boards not
-   found there are searched again in crops around the bright board plates, where the adaptive
-   threshold's window fits the board. Corners are refined to sub-pixel accuracy
-   (``cornerSubPix``) and their order is fixed from the image itself: the square diagonally
-   outside the first corner is black on every board and the one outside the last corner is
-   white. A detection of a board whose plate extends at least a square beyond its squares along
-   a row is kept only when the image is plate-bright there: a smaller pattern found inside a
-   larger board (or a board cut by the image border) fails this check, so every kept detection
-   names its board.
+1. **Detect** every board (``detect_boards``): in the whole image, then in crops around the
+   bright board plates (:mod:`shelfpick.perception.checkerboard_detection`); every kept
+   detection names its board.
 2. **PnP** on all identified corners at once (``solve_shelf_pose``): the boards are coplanar, so
    ``solvePnP`` (iterative, from an IPPE start) in a plane frame P at the found corners' centroid
    gives ``X_CP`` and so ``X_CShelf``. Its weakest direction is the distance along the line of
    sight.
-3. **Depth refinement**: the depth pixels inside the found boards' corner polygons are
-   back-projected and a plane is fitted to them (least squares after a median-distance outlier
-   cut). The PnP pose is turned by the smallest rotation that aligns its plane normal with the
-   measured one, and P's origin is slid along its viewing ray onto the plane, so its image
-   position is kept and its depth comes from the sensor.
+3. **Depth refinement** (``refine_with_depth``): the depth pixels inside the found boards' corner
+   polygons are back-projected and a plane is fitted to them (least squares after a
+   median-distance outlier cut). Each corner's viewing ray is intersected with that plane and the
+   pose is the rigid fit of the boards' corners to those points, so the image fixes where the
+   corners are across the line of sight and the depth where they are along it.
 
 Then ``X_WShelf = X_WC X_CShelf``. Everything here is plain numpy/OpenCV; the Drake System in
 ``systems/shelf_localizer.py`` is a thin adapter.
 
 Pixel convention: pixel centers at integer coordinates (OpenCV's, and
 ``shelfpick.perception.camera_model``'s, ``cx = W / 2 - 0.5`` for a centered principal point).
-"""
 
-from __future__ import annotations
+(No ``from __future__ import annotations``: ``CheckerboardLocalizerConfig`` may be loaded with
+``yaml_load_typed``, which needs the field types as real types.)
+"""
 
 import dataclasses
 from collections.abc import Sequence
@@ -43,6 +36,12 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from shelfpick.models.shelf import CHECKERBOARD, CHECKERBOARDS, CheckerboardSpec
 from shelfpick.perception.camera_model import CameraIntrinsics, check_depth_image, pixel_rays_C
+from shelfpick.perception.checkerboard_detection import (
+    BoardDetection,
+    detect_corners,
+    detect_in_plate_crops,
+    to_gray,
+)
 
 
 @dataclasses.dataclass
@@ -83,38 +82,38 @@ class CheckerboardLocalizerConfig:
     plate_brightness_fraction: float = 0.96
     whole_image_min_square_m: float = 0.02
 
-    def validate(self) -> None:
-        """Raises ValueError naming the first bad field and value."""
+    def validate(self, prefix: str = "CheckerboardLocalizerConfig") -> None:
+        """Raises ValueError naming the first bad field (``{prefix}.field``) and its value."""
         if int(self.subpixel_window_px) != self.subpixel_window_px or self.subpixel_window_px < 1:
             raise ValueError(
-                f"CheckerboardLocalizerConfig.subpixel_window_px must be an integer >= 1, got "
-                f"{self.subpixel_window_px}"
+                f"{prefix}.subpixel_window_px must be an integer >= 1, got "
+                f"{self.subpixel_window_px!r}"
             )
         for field in ("max_reprojection_error_px", "plane_inlier_m"):
             value = getattr(self, field)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(
-                    f"CheckerboardLocalizerConfig.{field} must be finite and > 0, got {value}"
-                )
+                raise ValueError(f"{prefix}.{field} must be finite and > 0, got {value!r}")
         if int(self.min_depth_points) != self.min_depth_points or self.min_depth_points < 3:
             raise ValueError(
-                f"CheckerboardLocalizerConfig.min_depth_points must be an integer >= 3, got "
-                f"{self.min_depth_points}"
+                f"{prefix}.min_depth_points must be an integer >= 3, got "
+                f"{self.min_depth_points!r}"
             )
         if not (np.isfinite(self.polygon_shrink_px) and self.polygon_shrink_px >= 0):
             raise ValueError(
-                f"CheckerboardLocalizerConfig.polygon_shrink_px must be finite and >= 0, got "
-                f"{self.polygon_shrink_px}"
+                f"{prefix}.polygon_shrink_px must be finite and >= 0, got "
+                f"{self.polygon_shrink_px!r}"
             )
-        if not (0 <= self.min_depth_m < self.max_depth_m):
+        if not self.min_depth_m >= 0:
+            raise ValueError(f"{prefix}.min_depth_m must be >= 0, got {self.min_depth_m!r}")
+        if not self.max_depth_m > self.min_depth_m:
             raise ValueError(
-                f"CheckerboardLocalizerConfig needs 0 <= min_depth_m < max_depth_m, got "
-                f"{self.min_depth_m}, {self.max_depth_m}"
+                f"{prefix}.max_depth_m must be > min_depth_m ({self.min_depth_m!r}), got "
+                f"{self.max_depth_m!r}"
             )
         if not (0 < self.plate_brightness_fraction <= 1):
             raise ValueError(
-                "CheckerboardLocalizerConfig.plate_brightness_fraction must be in (0, 1], got "
-                f"{self.plate_brightness_fraction}"
+                f"{prefix}.plate_brightness_fraction must be in (0, 1], got "
+                f"{self.plate_brightness_fraction!r}"
             )
 
 
@@ -179,201 +178,6 @@ def board_points_Board(board: CheckerboardSpec = CHECKERBOARD) -> np.ndarray:
     return board.corners_Board()
 
 
-def to_gray(color: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 gray image of an (H, W, 3|4) uint8 RGB(A) or (H, W) uint8 image."""
-    color = np.asarray(color)
-    if color.dtype != np.uint8:
-        raise ValueError(f"color image must be uint8, got dtype {color.dtype}")
-    if color.ndim == 2:
-        return color
-    if color.ndim != 3 or color.shape[2] not in (3, 4):
-        raise ValueError(f"color image must be (H, W), (H, W, 3) or (H, W, 4), got {color.shape}")
-    return cv2.cvtColor(np.ascontiguousarray(color[:, :, :3]), cv2.COLOR_RGB2GRAY)
-
-
-_FIND_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-
-
-def detect_corners(
-    gray: np.ndarray,
-    board: CheckerboardSpec = CHECKERBOARD,
-    subpixel_window_px: int = 5,
-) -> np.ndarray | None:
-    """Finds ``board``'s inner corners in the whole image; (N, 2) float64 pixels or None.
-
-    The order is made unambiguous (first corner at the board's black top-left square) by
-    comparing the brightness of the squares diagonally outside the first and the last corner;
-    a detection that fails :func:`board_ends_on_plate` is dropped.
-    """
-    # The fast check skips the costly search in images without this pattern's squares.
-    found, corners = cv2.findChessboardCorners(
-        gray, board.inner_corners, flags=_FIND_FLAGS | cv2.CALIB_CB_FAST_CHECK
-    )
-    if not found or corners is None:
-        return None
-    return _finish_corners(gray, corners.reshape(-1, 2), board, subpixel_window_px)
-
-
-def _finish_corners(
-    gray: np.ndarray, corners: np.ndarray, board: CheckerboardSpec, subpixel_window_px: int
-) -> np.ndarray | None:
-    """Sub-pixel refinement, corner order and the end check of one raw detection."""
-    corners = np.asarray(corners, dtype=np.float32).reshape(-1, 2)
-    cols, rows = board.inner_corners
-    grid = corners.reshape(rows, cols, 2)
-    # Keep the sub-pixel window inside one square: it must not reach the next corner.
-    spacing_px = min(
-        np.min(np.linalg.norm(np.diff(grid, axis=1), axis=2)),
-        np.min(np.linalg.norm(np.diff(grid, axis=0), axis=2)),
-    )
-    window = int(max(1, min(subpixel_window_px, np.floor(spacing_px / 2 - 1))))
-    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
-    refined = cv2.cornerSubPix(
-        gray, corners.reshape(-1, 1, 2), (window, window), (-1, -1), criteria
-    ).reshape(-1, 2)
-    corners = refined.astype(np.float64)
-    if _outside_square_brightness(gray, corners, cols, first=True) > _outside_square_brightness(
-        gray, corners, cols, first=False
-    ):
-        corners = corners[::-1].copy()
-    if not board_ends_on_plate(gray, corners, board):
-        return None
-    return corners
-
-
-def _outside_square_brightness(gray, corners, cols: int, first: bool) -> float:
-    """Mean gray level around the center of the square diagonally outside an end corner."""
-    if first:
-        corner, along_row, along_column = corners[0], corners[1], corners[cols]
-    else:
-        corner, along_row, along_column = corners[-1], corners[-2], corners[-1 - cols]
-    center = corner - 0.5 * (along_row - corner) - 0.5 * (along_column - corner)
-    half = max(1, int(0.15 * min(np.linalg.norm(along_row - corner),
-                                 np.linalg.norm(along_column - corner))))
-    u, v = int(round(center[0])), int(round(center[1]))
-    height, width = gray.shape
-    rows = slice(max(0, v - half), min(height, v + half + 1))
-    columns = slice(max(0, u - half), min(width, u + half + 1))
-    patch = gray[rows, columns]
-    if patch.size == 0:
-        return float("nan")
-    return float(patch.mean())
-
-
-def _patch_mean(gray: np.ndarray, center: np.ndarray, half: int) -> float:
-    u, v = int(round(center[0])), int(round(center[1]))
-    height, width = gray.shape
-    if not (half <= u < width - half and half <= v < height - half):
-        return float("nan")
-    return float(gray[v - half : v + half + 1, u - half : u + half + 1].mean())
-
-
-def board_ends_on_plate(gray: np.ndarray, corners: np.ndarray, board: CheckerboardSpec) -> bool:
-    """Whether the image is plate-bright beyond both ends of every row of squares.
-
-    Checked only for boards whose plate margin along a row is at least one square (the strip
-    boards); there the middle of the first square-sized cell beyond the board's edge lies on the
-    plate. A smaller pattern found inside a larger board sees squares there instead (half of
-    them black), and a board cut by the image border has no pixels there: both fail.
-
-    Args:
-        gray: (H, W) uint8 image.
-        corners: (N, 2) corners of ``board`` in OpenCV order.
-        board: The board they belong to.
-    """
-    if board.margin_m[0] < board.square_size_m:
-        return True
-    cols, rows = board.inner_corners
-    grid = np.asarray(corners, dtype=float).reshape(rows, cols, 2)
-    # Black and white levels from the board's own squares (the ones straddling each row's end).
-    levels = []
-    for end_column, inward in ((0, 1), (cols - 1, -1)):
-        column = grid[:, end_column]
-        step_along_row = column - grid[:, end_column + inward]  # one square, outward
-        step_down = np.diff(column, axis=0)
-        # Square-row centers on the end column: between corner rows, and half a row outside.
-        centers = np.vstack([
-            column[0] - 0.5 * step_down[0],
-            (column[:-1] + column[1:]) / 2,
-            column[-1] + 0.5 * step_down[-1],
-        ])
-        steps = np.vstack([step_along_row[0], (step_along_row[:-1] + step_along_row[1:]) / 2,
-                           step_along_row[-1]])
-        half = max(1, int(0.15 * min(np.min(np.linalg.norm(steps, axis=1)),
-                                     np.min(np.linalg.norm(step_down, axis=1)))))
-        pairs = list(zip(centers, steps, strict=True))
-        inside = [_patch_mean(gray, center + 0.5 * step, half) for center, step in pairs]
-        outside = [_patch_mean(gray, center + 1.5 * step, half) for center, step in pairs]
-        levels.append((inside, outside))
-    inside_all = np.array([value for inside, _ in levels for value in inside])
-    outside_all = np.array([value for _, outside in levels for value in outside])
-    if not (np.all(np.isfinite(inside_all)) and np.all(np.isfinite(outside_all))):
-        return False
-    # The border squares alternate black and white down a column.
-    threshold = (inside_all.min() + inside_all.max()) / 2
-    return bool(np.all(outside_all > threshold))
-
-
-def plate_crops(
-    gray: np.ndarray, brightness_fraction: float = 0.96
-) -> list[tuple[int, int, np.ndarray]]:
-    """Crops around locally brightest blobs (board plate candidates).
-
-    A pixel is plate-bright when it is at least ``brightness_fraction`` of the brightest pixel
-    within an eighth of the image width: the white plates outshine the painted trim around them
-    whatever the lighting of that part of the image.
-
-    Returns:
-        A list of ``(x0, y0, crop)``: the crop's offset in the image and the crop itself.
-    """
-    height, width = gray.shape
-    window = max(3, (width // 8) | 1)
-    local_max = cv2.dilate(gray, np.ones((window, window), np.uint8))
-    bright = (gray.astype(np.float32) >= brightness_fraction * local_max) & (gray >= 64)
-    # Close over the black squares so a plate is one blob.
-    bright = cv2.morphologyEx(bright.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((7, 7), np.uint8))
-    count, _, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
-    crops = []
-    for x, y, w, h, area in stats[1:count]:
-        # A board needs a few pixels per square; long trim strips and big surfaces are no plates.
-        if w < 20 or h < 12 or area < 150 or w > 8 * h or h > 8 * w or area > 0.1 * gray.size:
-            continue
-        # A board's black squares cover about 40 % of its plate's box; plain bright surfaces
-        # have none (this skips most candidates before any costly pattern search).
-        box = gray[y : y + h, x : x + w].astype(np.float32)
-        dark_fraction = np.mean(box < 0.5 * local_max[y : y + h, x : x + w])
-        if not 0.15 <= dark_fraction <= 0.65:
-            continue
-        pad = max(4, int(min(w, h)) // 4)
-        x0, y0 = max(0, x - pad), max(0, y - pad)
-        x1, y1 = min(width, x + w + pad), min(height, y + h + pad)
-        crops.append((int(x0), int(y0), gray[y0:y1, x0:x1]))
-    return crops
-
-
-@dataclasses.dataclass(frozen=True)
-class BoardDetection:
-    """One identified board in an image.
-
-    Attributes:
-        board: The board.
-        corners_px: (N, 2) sub-pixel corners in OpenCV order.
-    """
-
-    board: CheckerboardSpec
-    corners_px: np.ndarray
-
-
-def _plate_aspect(board: CheckerboardSpec) -> float:
-    width_m, height_m = board.board_size_m
-    return (width_m + 2 * board.margin_m[0]) / (height_m + 2 * board.margin_m[1])
-
-
-def _aspect_fits(board: CheckerboardSpec, crop_aspect: float) -> bool:
-    """Whether a crop's width / height could hold the board's plate (foreshortened <= 2x)."""
-    return 0.5 * _plate_aspect(board) <= crop_aspect <= 2.0 * _plate_aspect(board)
-
-
 def detect_boards(
     gray: np.ndarray,
     boards: Sequence[CheckerboardSpec] = CHECKERBOARDS,
@@ -394,22 +198,9 @@ def detect_boards(
             found[board.name] = corners
     missing = [board for board in boards if board.name not in found]
     if config.search_plate_crops and missing:
-        for x0, y0, crop in plate_crops(gray, config.plate_brightness_fraction):
-            crop_aspect = crop.shape[1] / crop.shape[0]
-            # The board whose plate is shaped most like the crop first (a wrong pattern costs
-            # a failed search; one found inside a larger board fails the end check).
-            for board in sorted(missing, key=lambda b: abs(np.log(crop_aspect / _plate_aspect(b)))):
-                if board.name in found or not _aspect_fits(board, crop_aspect):
-                    continue
-                ok, corners = cv2.findChessboardCorners(crop, board.inner_corners,
-                                                        flags=_FIND_FLAGS)
-                if not ok or corners is None:
-                    continue
-                corners = corners.reshape(-1, 2) + np.array([x0, y0], dtype=np.float32)
-                corners = _finish_corners(gray, corners, board, config.subpixel_window_px)
-                if corners is not None:
-                    found[board.name] = corners
-                    break
+        found.update(detect_in_plate_crops(
+            gray, missing, config.subpixel_window_px, config.plate_brightness_fraction
+        ))
     return [BoardDetection(board, found[board.name]) for board in boards if board.name in found]
 
 
@@ -541,23 +332,7 @@ def refine_with_depth(
     boards = [board] if isinstance(board, CheckerboardSpec) else list(board)
     if X_BoardShelf is None:
         X_BoardShelf = boards[0].X_ShelfBoard.inverse()
-    X_CShelf = X_CBoard @ X_BoardShelf
-    mask = np.zeros((intrinsics.height, intrinsics.width), dtype=np.uint8)
-    for one_board in boards:
-        polygon = board_polygon_px(X_CShelf @ one_board.X_ShelfBoard, intrinsics, one_board)
-        center = polygon.mean(axis=0)
-        # Shrink toward the center by a fixed pixel margin (the polygon is convex).
-        offsets = polygon - center
-        lengths = np.linalg.norm(offsets, axis=1, keepdims=True)
-        polygon = center + offsets * np.maximum(lengths - config.polygon_shrink_px, 0) / lengths
-        # fillPoly takes integer vertices; 4 bits of sub-pixel precision.
-        cv2.fillPoly(mask, [np.round(polygon * 16).astype(np.int32)], 1, shift=4)
-    if gray is not None:
-        inside = gray[mask > 0]
-        if inside.size:
-            black, white = np.percentile(inside, [5, 95])
-            # Strictly dark: the squares' edges mix plate and square depths.
-            mask &= (gray <= black + 0.25 * (white - black)).astype(np.uint8)
+    mask = _board_depth_mask(X_CBoard @ X_BoardShelf, boards, intrinsics, config, gray)
     with np.errstate(invalid="ignore"):
         valid = (
             (mask > 0) & np.isfinite(depth) & (depth > config.min_depth_m)
@@ -578,16 +353,60 @@ def refine_with_depth(
         return f"pnp only: {np.count_nonzero(inliers)} plane inliers inside the board(s)"
     normal, centroid, rms = fit_plane(points_C[inliers])
 
-    R_CBoard = X_CBoard.rotation().matrix()
-    z_Board_C = R_CBoard[:, 2]
+    z_Board_C = X_CBoard.rotation().matrix()[:, 2]
     if normal @ z_Board_C < 0:
         normal = -normal
+    points_used = int(np.count_nonzero(inliers))
     if corners_px is not None:
         return _fit_corners_on_plane(
             X_CBoard, X_BoardShelf, boards, corners_px, intrinsics, normal, centroid,
-            int(np.count_nonzero(inliers)), rms,
+            points_used, rms,
         )
-    # The smallest rotation taking the PnP normal onto the measured one.
+    return _turn_onto_plane(X_CBoard, normal, centroid, points_used, rms)
+
+
+def _board_depth_mask(
+    X_CShelf: RigidTransform,
+    boards: Sequence[CheckerboardSpec],
+    intrinsics: CameraIntrinsics,
+    config: CheckerboardLocalizerConfig,
+    gray: np.ndarray | None,
+) -> np.ndarray:
+    """(H, W) uint8, 1 on the pixels whose depth the plane is fitted to.
+
+    The boards' inner-corner polygons, shrunk by ``polygon_shrink_px``, and with ``gray`` only
+    their strictly dark pixels (the black squares' front face).
+    """
+    mask = np.zeros((intrinsics.height, intrinsics.width), dtype=np.uint8)
+    for one_board in boards:
+        polygon = board_polygon_px(X_CShelf @ one_board.X_ShelfBoard, intrinsics, one_board)
+        center = polygon.mean(axis=0)
+        # Shrink toward the center by a fixed pixel margin (the polygon is convex).
+        offsets = polygon - center
+        lengths = np.linalg.norm(offsets, axis=1, keepdims=True)
+        polygon = center + offsets * np.maximum(lengths - config.polygon_shrink_px, 0) / lengths
+        # fillPoly takes integer vertices; 4 bits of sub-pixel precision.
+        cv2.fillPoly(mask, [np.round(polygon * 16).astype(np.int32)], 1, shift=4)
+    if gray is not None:
+        inside = gray[mask > 0]
+        if inside.size:
+            black, white = np.percentile(inside, [5, 95])
+            # Strictly dark: the squares' edges mix plate and square depths.
+            mask &= (gray <= black + 0.25 * (white - black)).astype(np.uint8)
+    return mask
+
+
+def _turn_onto_plane(
+    X_CBoard: RigidTransform,
+    normal: np.ndarray,
+    centroid: np.ndarray,
+    points_used: int,
+    plane_rms_m: float,
+) -> tuple[RigidTransform, int, float, float] | str:
+    """The PnP pose turned by the smallest rotation onto the plane's normal, its origin slid
+    along its viewing ray onto the plane."""
+    R_CBoard = X_CBoard.rotation().matrix()
+    z_Board_C = R_CBoard[:, 2]
     axis = np.cross(z_Board_C, normal)
     sin_angle = np.linalg.norm(axis)
     cos_angle = float(np.clip(z_Board_C @ normal, -1.0, 1.0))
@@ -598,7 +417,7 @@ def refine_with_depth(
         R_correction = np.eye(3)
     R_refined = _orthonormalize(R_correction @ R_CBoard)
     p_CBoard = X_CBoard.translation()
-    # Slide the origin along its viewing ray onto the measured plane: n . (t p - c) = 0.
+    # n . (t p - c) = 0.
     denominator = normal @ p_CBoard
     if abs(denominator) < 1e-9:
         return "pnp only: board seen edge-on"
@@ -606,12 +425,10 @@ def refine_with_depth(
     p_refined = scale * p_CBoard
     return (
         RigidTransform(RotationMatrix(R_refined), p_refined),
-        int(np.count_nonzero(inliers)),
-        rms,
+        points_used,
+        plane_rms_m,
         float(np.linalg.norm(p_refined - p_CBoard)),
     )
-
-
 
 
 def _fit_corners_on_plane(
@@ -710,34 +527,47 @@ def localize_shelf(
             reprojection_error_px=rms,
             boards_found=names,
         )
-    reason = "pnp only: refine_with_depth is off"
-    depth_points, plane_rms, correction = 0, float("nan"), float("nan")
-    if config.refine_with_depth and depth is not None:
-        refined = refine_with_depth(
-            X_CShelf @ X_ShelfP, depth, intrinsics, config,
-            [d.board for d in detections], X_ShelfP.inverse(), corners, gray,
-        )
-        if isinstance(refined, str):
-            reason = refined
-        else:
-            X_CP, depth_points, plane_rms, correction = refined
-            X_CShelf = X_CP @ X_ShelfP.inverse()
-            reason = "pnp+depth"
-    elif depth is None:
-        reason = "pnp only: no depth image"
-    return LocalizationResult(
-        visible=True,
-        reason=reason,
-        X_CBoard=X_CShelf @ detections[0].board.X_ShelfBoard,
-        X_WShelf=X_WC @ X_CShelf,
-        corners_px=corners,
-        reprojection_error_px=rms,
-        depth_points=depth_points,
-        plane_rms_m=plane_rms,
-        depth_correction_m=correction,
+    result = LocalizationResult(
+        visible=True, reason="", corners_px=corners, reprojection_error_px=rms,
         boards_found=names,
-        X_CShelf=X_CShelf,
     )
+    X_CShelf = _refine_shelf_pose(
+        result, X_CShelf, X_ShelfP, detections, depth, gray, intrinsics, config
+    )
+    result.X_CBoard = X_CShelf @ detections[0].board.X_ShelfBoard
+    result.X_WShelf = X_WC @ X_CShelf
+    result.X_CShelf = X_CShelf
+    return result
+
+
+def _refine_shelf_pose(
+    result: LocalizationResult,
+    X_CShelf: RigidTransform,
+    X_ShelfP: RigidTransform,
+    detections: Sequence[BoardDetection],
+    depth: np.ndarray | None,
+    gray: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    config: CheckerboardLocalizerConfig,
+) -> RigidTransform:
+    """The PnP pose refined with depth when the config and the depth allow it; records what was
+    done (``reason`` and the refinement's figures) in ``result``."""
+    if depth is None:
+        result.reason = "pnp only: no depth image"
+        return X_CShelf
+    if not config.refine_with_depth:
+        result.reason = "pnp only: refine_with_depth is off"
+        return X_CShelf
+    refined = refine_with_depth(
+        X_CShelf @ X_ShelfP, depth, intrinsics, config,
+        [d.board for d in detections], X_ShelfP.inverse(), result.corners_px, gray,
+    )
+    if isinstance(refined, str):
+        result.reason = refined
+        return X_CShelf
+    X_CP, result.depth_points, result.plane_rms_m, result.depth_correction_m = refined
+    result.reason = "pnp+depth"
+    return X_CP @ X_ShelfP.inverse()
 
 
 def pose_error(X_estimated: RigidTransform, X_true: RigidTransform) -> tuple[float, float]:

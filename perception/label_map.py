@@ -4,43 +4,41 @@ This is the data structure of Wada et al. 2016's ``M_t = g(M_{t-1}, I_proba_t, C
 bounded to a clip box (the inside of the target bin) with, per voxel, one log-odds value per label,
 each an independent one-vs-rest occupancy ("occupied by label k") as the authors'
 LabelOccupancyOcTree keeps it, or a single channel for the target label only. The update rule
-lives in :mod:`shelfpick.perception.map_integrator`; this module holds the storage, the geometry,
-the queries and save/load.
-
-Geometry. The clip box frame ``Box`` sits at the box center with its axes along the box edges; the
-box spans ``[-size_m/2, size_m/2)``. Voxel ``(i, j, k)`` covers
-``[-size_m/2 + (i, j, k) * voxel_size_m, ... + voxel_size_m)`` in Box, so the grid starts at the box
-corner and has ``ceil(size_m / voxel_size_m)`` voxels per axis (the last layer overhangs the box
-when the size is not a multiple of the voxel size; points outside the box are still ignored).
-Flat voxel indices are C-order over ``(nx, ny, nz)``.
+lives in :mod:`shelfpick.perception.map_integrator`, the grid's geometry in
+:mod:`shelfpick.perception.voxel_grid`; this module holds the storage, the queries and save/load.
 
 Storage is dense, proportional to the clip box: (V, C) float32 log-odds with C = 40 (all labels)
-or 1 (target only), a (V,) float32 miss shift, plus uint16 bookkeeping counters: 250 bytes per
-voxel with 40 labels (81 MB for the 0.45 x 0.30 x 0.30 m bin at 5 mm, 10 MB at 10 mm), 16 bytes
-with one (648 MB allocated at 1 mm). Arrays are allocated with ``np.zeros``, whose pages the OS
-maps lazily, so the resident memory grows with what the sensor touched: a 1 mm target-only map
-of that bin added 242 MB of resident memory over 12 frames (the bin floor touches every page of
-the log-odds and hit counts; the miss shift is never written without carving). The hit
-integration also keeps a (V,) int32 scratch (:meth:`LabelOccupancyMap.voxel_scratch`, 4 bytes
-per voxel, allocated at the first hit and likewise resident only where points fell: 162 MB
-allocated at 1 mm, about as much resident as the log-odds). Float16 or int8 log-odds were not
-taken: at 3.5 float16 rounds by 2e-3 per update, so the rule would drift. Sparse blocks were not
-tried. 40 labels at 1 mm (6.5 GB) is not a configuration to use.
+or 1 (target only), a (V,) float32 miss shift, plus two uint16 bookkeeping counters. Arrays are
+allocated with ``np.zeros``, whose pages the OS maps lazily, so the resident memory grows with
+what the sensor touched (the bin floor touches every page of the log-odds and hit counts; the miss
+shift is never written without carving). The hit integration also keeps a (V,) int32 scratch
+(:meth:`LabelOccupancyMap.voxel_scratch`), allocated at the first hit and likewise resident only
+where points fell. Float16 or int8 log-odds were not taken: at 3.5 float16 rounds by 2e-3 per
+update, so the rule would drift. Sparse blocks were not tried. 40 labels at 1 mm (over 5 GB) is
+not a configuration to use.
 
 Occupancy. A voxel is occupied by label k when its log-odds for k is the largest of its labels and
 is > 0. A voxel occupied by no label gets :data:`NO_LABEL` (-1) from :meth:`label_grid` (0 is the
 background class, a real label).
+
+(No ``from __future__ import annotations``: ``LabelMapConfig`` is a scenario's ``map:`` block,
+loaded with ``yaml_load_typed``, which needs the field types as real types.)
 """
 
 import dataclasses
-import json
 import math
-from pathlib import Path
 
 import numpy as np
+from pydrake.perception import BaseField, Fields, PointCloud
 
-from shelfpick.models.catalog import item_by_label
-from shelfpick.perception.camera_model import as_pose_matrix, invert_pose
+from shelfpick.models.catalog import label_palette_rgb
+from shelfpick.perception.label_map_io import MapFileContents, read_map_file, write_map_file
+from shelfpick.perception.voxel_grid import (
+    VoxelGrid,
+    segment_axis_aligned_box_W,
+    segment_centroid_W,
+    segment_oriented_box_W,
+)
 
 NO_LABEL = -1
 """What :meth:`LabelOccupancyMap.label_grid` holds for voxels occupied by no label."""
@@ -49,8 +47,9 @@ MIN_VOXEL_SIZE_M = 0.001
 MAX_VOXEL_SIZE_M = 0.01
 COUNT_MAX = np.iinfo(np.uint16).max
 MAX_MAP_BYTES = 4 * 2**30
-"""Largest map allocation accepted (40 labels at 1 mm over a bin would need 6.5 GB)."""
-_FILE_FORMAT_VERSION = 1
+"""Largest map allocation accepted (40 labels at 1 mm over a bin would need over 5 GB)."""
+# The map's arrays, in the order they are saved.
+_ARRAY_NAMES = ("_base_log_odds", "_miss_shift", "hit_count", "miss_count")
 
 
 def logit(p):
@@ -61,16 +60,16 @@ def logit(p):
 
 @dataclasses.dataclass
 class LabelMapConfig:
-    """Settings of a label occupancy map and of its integration.
+    """Settings of a label occupancy map and of its integration: a scenario's ``map:`` block.
 
-    Loadable with ``pydrake.common.yaml.yaml_load_typed``; :meth:`validate` runs when a map is
-    built from it.
+    :meth:`validate` runs when a map is built from it.
 
     Attributes:
         voxel_size_m: Voxel edge length, in [0.001, 0.01] m.
         num_labels: N, the classes of the probability images (0 is background).
-        target_label: None for a one-vs-rest log-odds per label (N channels); a label id for a
-            target-only map that keeps one channel fed with that label's probability.
+        target_only: False for a one-vs-rest log-odds per label (N channels); True for a map that
+            keeps one channel, fed with the target's probability (the target's label is given
+            when the map is built: :class:`LabelOccupancyMap`'s ``target_label``).
         p_min: Lower clamp of each voxel's occupancy probability (OctoMap's 0.12).
         p_max: Upper clamp (OctoMap's 0.97).
         p_miss: Probability of a miss: carved voxels get ``logit(p_miss)`` on every label.
@@ -79,20 +78,13 @@ class LabelMapConfig:
             measured depth minus this many voxel sizes (keeps the surface voxel from being carved).
         min_depth_m: Returns at or below this depth are ignored.
         max_depth_m: Returns beyond this depth are ignored (the sensor's range).
-        track_shadows: Whether integration records, per voxel and label, how often the voxel's
-            center lay behind a return of that label (within ``shadow_thickness_m``): the
-            evidence that :mod:`shelfpick.perception.solid_completion` fills interiors from.
-            Like carving, it costs one projective pass over the grid per frame.
-        shadow_thickness_m: How far behind a labelled return a voxel still counts as shadowed:
-            the largest depth of object the completion may fill along a view ray. Set it from
-            the target's size when known (the catalog's dims); 0.10 m suits most APC items.
         count_hits: Whether ``hit_count`` is kept. It costs one more random memory access per
-            hit voxel and frame, and neither the queries nor the solid completion need it.
+            hit voxel and frame, and none of the queries need it.
     """
 
     voxel_size_m: float = 0.005
     num_labels: int = 40
-    target_label: int | None = None
+    target_only: bool = False
     p_min: float = 0.12
     p_max: float = 0.97
     p_miss: float = 0.4
@@ -100,59 +92,51 @@ class LabelMapConfig:
     carve_margin_voxels: float = 1.0
     min_depth_m: float = 0.0
     max_depth_m: float = 10.0
-    track_shadows: bool = True
-    shadow_thickness_m: float = 0.1
     count_hits: bool = True
 
-    def validate(self) -> None:
-        """Raises ValueError naming the first bad field and its value."""
+    def validate(self, prefix: str = "LabelMapConfig") -> None:
+        """Raises ValueError naming the first bad field and its value.
+
+        Args:
+            prefix: How the config is named in the message (e.g. ``Scenario.map``).
+        """
         if not (MIN_VOXEL_SIZE_M - 1e-12 <= self.voxel_size_m <= MAX_VOXEL_SIZE_M + 1e-12):
             raise ValueError(
-                f"LabelMapConfig.voxel_size_m must be in [{MIN_VOXEL_SIZE_M}, "
-                f"{MAX_VOXEL_SIZE_M}] m, got {self.voxel_size_m}"
+                f"{prefix}.voxel_size_m must be in [{MIN_VOXEL_SIZE_M}, {MAX_VOXEL_SIZE_M}] m, "
+                f"got {self.voxel_size_m!r}"
             )
         if int(self.num_labels) != self.num_labels or self.num_labels < 1:
             raise ValueError(
-                f"LabelMapConfig.num_labels must be a positive integer, got {self.num_labels}"
-            )
-        if self.target_label is not None and not (0 <= self.target_label < self.num_labels):
-            raise ValueError(
-                f"LabelMapConfig.target_label must be None or in [0, {self.num_labels}), got "
-                f"{self.target_label}"
+                f"{prefix}.num_labels must be a positive integer, got {self.num_labels!r}"
             )
         for field in ("p_min", "p_max", "p_miss"):
             value = getattr(self, field)
             if not (0.0 < value < 1.0):
-                raise ValueError(f"LabelMapConfig.{field} must be in (0, 1), got {value}")
-        if not (self.p_miss < 0.5):
-            raise ValueError(f"LabelMapConfig.p_miss must be < 0.5 (a miss), got {self.p_miss}")
-        if not (self.p_min < 0.5 < self.p_max):
-            raise ValueError(
-                f"LabelMapConfig needs p_min < 0.5 < p_max, got p_min={self.p_min}, "
-                f"p_max={self.p_max}"
-            )
+                raise ValueError(f"{prefix}.{field} must be in (0, 1), got {value!r}")
+        if not self.p_miss < 0.5:
+            raise ValueError(f"{prefix}.p_miss must be < 0.5 (a miss), got {self.p_miss!r}")
+        # The clamps must hold the prior (p = 0.5) between them.
+        if not self.p_min < 0.5:
+            raise ValueError(f"{prefix}.p_min must be < 0.5, got {self.p_min!r}")
+        if not self.p_max > 0.5:
+            raise ValueError(f"{prefix}.p_max must be > 0.5, got {self.p_max!r}")
         if not (math.isfinite(self.carve_margin_voxels) and self.carve_margin_voxels >= 0):
             raise ValueError(
-                f"LabelMapConfig.carve_margin_voxels must be finite and >= 0, got "
-                f"{self.carve_margin_voxels}"
+                f"{prefix}.carve_margin_voxels must be finite and >= 0, got "
+                f"{self.carve_margin_voxels!r}"
             )
-        if not (self.min_depth_m >= 0 and self.max_depth_m > self.min_depth_m):
+        if not self.min_depth_m >= 0:
+            raise ValueError(f"{prefix}.min_depth_m must be >= 0, got {self.min_depth_m!r}")
+        if not self.max_depth_m > self.min_depth_m:
             raise ValueError(
-                f"LabelMapConfig needs 0 <= min_depth_m < max_depth_m, got min_depth_m="
-                f"{self.min_depth_m}, max_depth_m={self.max_depth_m}"
-            )
-        if not (math.isfinite(self.shadow_thickness_m) and self.shadow_thickness_m >= 0):
-            raise ValueError(
-                f"LabelMapConfig.shadow_thickness_m must be finite and >= 0, got "
-                f"{self.shadow_thickness_m}"
+                f"{prefix}.max_depth_m must be > min_depth_m ({self.min_depth_m!r}), got "
+                f"{self.max_depth_m!r}"
             )
 
     @property
-    def channel_labels(self) -> tuple[int, ...]:
-        """The label held by each log-odds channel."""
-        if self.target_label is not None:
-            return (int(self.target_label),)
-        return tuple(range(int(self.num_labels)))
+    def num_channels(self) -> int:
+        """Log-odds channels of a map built from this config: 1 when target-only, else N."""
+        return 1 if self.target_only else int(self.num_labels)
 
     @property
     def log_odds_min(self) -> np.float32:
@@ -165,112 +149,6 @@ class LabelMapConfig:
     @property
     def log_odds_miss(self) -> np.float32:
         return np.float32(logit(self.p_miss))
-
-
-class VoxelGrid:
-    """The geometry of a grid aligned with an oriented clip box (immutable).
-
-    Args:
-        X_WBox: The clip box's pose (frame at its center), RigidTransform or 4x4.
-        size_m: The box's (3,) edge lengths along its own axes.
-        voxel_size_m: The voxel edge length.
-
-    Raises:
-        ValueError: On a bad pose, a non-positive size or voxel size.
-    """
-
-    def __init__(self, X_WBox, size_m, voxel_size_m: float):
-        self._X_WBox = as_pose_matrix(X_WBox, "X_WBox")
-        size_m = np.asarray(size_m, dtype=np.float64)
-        if size_m.shape != (3,) or not np.all(np.isfinite(size_m)) or not np.all(size_m > 0):
-            raise ValueError(f"size_m must be 3 finite positive lengths, got {size_m.tolist()}")
-        if not (math.isfinite(voxel_size_m) and voxel_size_m > 0):
-            raise ValueError(f"voxel_size_m must be finite and > 0, got {voxel_size_m}")
-        self._size_m = size_m
-        self._voxel_size_m = float(voxel_size_m)
-        # The tolerance keeps 0.30 / 0.005 at 60 voxels despite float rounding.
-        self._shape = tuple(int(n) for n in np.ceil(size_m / voxel_size_m - 1e-6))
-        self._centers_Box = None
-        for array in (self._X_WBox, self._size_m):
-            array.flags.writeable = False
-
-    @property
-    def X_WBox(self) -> np.ndarray:
-        """The clip box pose as a read-only 4x4 array."""
-        return self._X_WBox
-
-    @property
-    def size_m(self) -> np.ndarray:
-        return self._size_m
-
-    @property
-    def voxel_size_m(self) -> float:
-        return self._voxel_size_m
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        """Voxels along the box's x, y, z axes."""
-        return self._shape
-
-    @property
-    def num_voxels(self) -> int:
-        return self._shape[0] * self._shape[1] * self._shape[2]
-
-    @property
-    def voxel_volume_m3(self) -> float:
-        return self._voxel_size_m**3
-
-    def __eq__(self, other) -> bool:
-        return (
-            isinstance(other, VoxelGrid)
-            and np.array_equal(self._X_WBox, other._X_WBox)
-            and np.array_equal(self._size_m, other._size_m)
-            and self._voxel_size_m == other._voxel_size_m
-        )
-
-    def __repr__(self) -> str:
-        return (
-            f"VoxelGrid(shape={self._shape}, voxel_size_m={self._voxel_size_m}, "
-            f"size_m={self._size_m.tolist()})"
-        )
-
-    def centers_Box(self) -> np.ndarray:
-        """(3, V) float32 voxel centers in the box frame (cached, read-only)."""
-        if self._centers_Box is None:
-            axes = [
-                -0.5 * self._size_m[axis] + (np.arange(n) + 0.5) * self._voxel_size_m
-                for axis, n in enumerate(self._shape)
-            ]
-            grids = np.meshgrid(*axes, indexing="ij")
-            centers = np.stack([g.reshape(-1) for g in grids]).astype(np.float32)
-            centers.flags.writeable = False
-            self._centers_Box = centers
-        return self._centers_Box
-
-    def centers_W(self, flat_indices: np.ndarray | None = None) -> np.ndarray:
-        """(N, 3) float32 world positions of the given voxels' centers (all voxels if None)."""
-        if flat_indices is None:
-            flat_indices = np.arange(self.num_voxels)
-        ijk = np.stack(np.unravel_index(np.asarray(flat_indices), self._shape), axis=1)
-        p_Box = -0.5 * self._size_m + (ijk + 0.5) * self._voxel_size_m
-        return (p_Box @ self._X_WBox[:3, :3].T + self._X_WBox[:3, 3]).astype(np.float32)
-
-    def points_to_voxels(self, points_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Finds the voxels of world points.
-
-        Returns:
-            ``(flat_indices, inside)``: the (M,) int64 voxel index of each point inside the clip
-            box, and the (N,) bool mask saying which points were inside.
-        """
-        points_W = np.asarray(points_W, dtype=np.float64).reshape(-1, 3)
-        X_BoxW = invert_pose(self._X_WBox)
-        scaled = (points_W @ X_BoxW[:3, :3].T + X_BoxW[:3, 3] + 0.5 * self._size_m) / (
-            self._voxel_size_m
-        )
-        with np.errstate(invalid="ignore"):
-            inside = np.all((scaled >= 0) & (scaled < self._size_m / self._voxel_size_m), axis=1)
-        ijk = np.minimum(np.floor(scaled[inside]).astype(np.int64), np.array(self._shape) - 1)
-        return np.ravel_multi_index(ijk.T, self._shape), inside
 
 
 class LabelOccupancyMap:
@@ -289,28 +167,33 @@ class LabelOccupancyMap:
         X_WBox: Pose of the clip box (the inside of the target bin), RigidTransform or 4x4.
         size_m: The clip box's (3,) edge lengths.
         config: The map's settings; validated here.
+        target_label: The label a target-only map (``config.target_only``) keeps, required
+            there; ignored by a map of all labels, so that a caller may always pass its target.
+
+    Raises:
+        ValueError: On a bad config, clip box or ``target_label``, or a map too large.
 
     Attributes:
         config: The :class:`LabelMapConfig`.
-        grid: The :class:`VoxelGrid`.
+        grid: The :class:`~shelfpick.perception.voxel_grid.VoxelGrid`.
         hit_count: (V,) uint16, frames in which the voxel held a return (``count_hits``).
         miss_count: (V,) uint16, frames in which the voxel was carved free.
-        blocked_count: (V,) uint16, frames in which the voxel was in view with a return on its
-            pixel at most ``carve_margin_voxels`` in front of it or behind it (its line of sight
-            was blocked at or before the voxel).
-        shadow_count: (V, C) uint16, frames in which the voxel's center lay behind the return
-            on its pixel by at most ``shadow_thickness_m``, that pixel's most probable class
-            being the channel's label.
         frames_integrated: Frames fused so far.
 
-    Counters saturate at 65535. The counters other than ``hit_count`` only move in frames that
-    run the projective pass (``carve_free_space`` or ``track_shadows``).
+    Counters saturate at 65535.
     """
 
-    def __init__(self, X_WBox, size_m, config: LabelMapConfig | None = None):
+    def __init__(
+        self,
+        X_WBox,
+        size_m,
+        config: LabelMapConfig | None = None,
+        target_label: int | None = None,
+    ):
         config = dataclasses.replace(config) if config is not None else LabelMapConfig()
         config.validate()
         self.config = config
+        self._target_label = _checked_target_label(config, target_label)
         self.grid = VoxelGrid(X_WBox, size_m, config.voxel_size_m)
         num_voxels = self.grid.num_voxels
         if num_voxels >= 2**31:
@@ -318,23 +201,21 @@ class LabelOccupancyMap:
                 f"size_m {self.grid.size_m.tolist()} at voxel_size_m {config.voxel_size_m} makes "
                 f"{num_voxels} voxels; at most 2^31 - 1 are supported"
             )
-        num_channels = len(config.channel_labels)
-        # Log-odds, miss shift, three counters, shadow counts and the hit scratch.
-        bytes_per_voxel = 4 * num_channels + 4 + 3 * 2 + 2 * num_channels + 4
+        num_channels = config.num_channels
+        # Log-odds, miss shift, two counters and the hit scratch.
+        bytes_per_voxel = 4 * num_channels + 4 + 2 * 2 + 4
         if num_voxels * bytes_per_voxel > MAX_MAP_BYTES:
             raise ValueError(
                 f"a map of {num_voxels} voxels (size_m {self.grid.size_m.tolist()}, voxel_size_m "
                 f"{config.voxel_size_m}) with {num_channels} label channels needs "
                 f"{num_voxels * bytes_per_voxel / 2**30:.1f} GiB, over the "
-                f"{MAX_MAP_BYTES / 2**30:.0f} GiB limit: use target_label or larger voxels"
+                f"{MAX_MAP_BYTES / 2**30:.0f} GiB limit: use target_only or larger voxels"
             )
         self._base_log_odds = np.zeros((num_voxels, num_channels), dtype=np.float32)
         self._miss_shift = np.zeros(num_voxels, dtype=np.float32)
         self._has_misses = False
         self.hit_count = np.zeros(num_voxels, dtype=np.uint16)
         self.miss_count = np.zeros(num_voxels, dtype=np.uint16)
-        self.blocked_count = np.zeros(num_voxels, dtype=np.uint16)
-        self.shadow_count = np.zeros((num_voxels, num_channels), dtype=np.uint16)
         self._voxel_scratch = None
         self.frames_integrated = 0
 
@@ -342,9 +223,21 @@ class LabelOccupancyMap:
     # Labels and channels.
 
     @property
+    def target_label(self) -> int | None:
+        """The label a target-only map keeps; None for a map of all labels."""
+        return self._target_label
+
+    @property
     def labels(self) -> tuple[int, ...]:
         """The label of each log-odds channel: ``(target_label,)`` or ``(0, ..., N-1)``."""
-        return self.config.channel_labels
+        if self._target_label is not None:
+            return (self._target_label,)
+        return tuple(range(int(self.config.num_labels)))
+
+    @property
+    def channel_labels(self) -> tuple[int, ...]:
+        """The label held by each log-odds channel (the same as :attr:`labels`)."""
+        return self.labels
 
     @property
     def num_channels(self) -> int:
@@ -352,7 +245,7 @@ class LabelOccupancyMap:
 
     @property
     def is_target_only(self) -> bool:
-        return self.config.target_label is not None
+        return self._target_label is not None
 
     @property
     def nbytes(self) -> int:
@@ -384,6 +277,7 @@ class LabelOccupancyMap:
         """A deep copy."""
         other = LabelOccupancyMap.__new__(LabelOccupancyMap)
         other.config = dataclasses.replace(self.config)
+        other._target_label = self._target_label
         other.grid = self.grid
         for name, array in self._arrays().items():
             setattr(other, name, array.copy())
@@ -393,14 +287,7 @@ class LabelOccupancyMap:
         return other
 
     def _arrays(self) -> dict[str, np.ndarray]:
-        return {
-            "_base_log_odds": self._base_log_odds,
-            "_miss_shift": self._miss_shift,
-            "hit_count": self.hit_count,
-            "miss_count": self.miss_count,
-            "blocked_count": self.blocked_count,
-            "shadow_count": self.shadow_count,
-        }
+        return {name: getattr(self, name) for name in _ARRAY_NAMES}
 
     # ----------------------------------------------------------------------------------------
     # Updates (the integrator's primitives).
@@ -606,10 +493,8 @@ class LabelOccupancyMap:
         positions = self.grid.centers_W(flat_indices)
         return np.ascontiguousarray(positions.T), np.ascontiguousarray(colors.T)
 
-    def to_point_cloud(self, label: int | None = None, color_by: str = "label"):
+    def to_point_cloud(self, label: int | None = None, color_by: str = "label") -> PointCloud:
         """The occupied voxels as a ``pydrake.perception.PointCloud`` with RGBs (for Meshcat)."""
-        from pydrake.perception import BaseField, Fields, PointCloud
-
         positions, colors = self.meshcat_points(label, color_by)
         cloud = PointCloud(positions.shape[1], Fields(BaseField.kXYZs | BaseField.kRGBs))
         cloud.mutable_xyzs()[:] = positions
@@ -634,113 +519,55 @@ class LabelOccupancyMap:
     # Save / load.
 
     def save(self, path) -> None:
-        """Writes the map and its settings to one ``.npz`` file (zip-compressed, exact).
-
-        Compressed because a bin's map is mostly prior and unobserved voxels: a 40-label 5 mm
-        map is ~57 MB raw and a small fraction of that compressed; loading is unchanged.
-        """
-        np.savez_compressed(
-            Path(path),
-            format_version=np.array(_FILE_FORMAT_VERSION),
-            config_json=np.array(json.dumps(dataclasses.asdict(self.config))),
+        """Writes the map, its settings and its target label to one ``.npz`` file (exact; see
+        :mod:`shelfpick.perception.label_map_io`)."""
+        write_map_file(path, MapFileContents(
+            config_fields=dataclasses.asdict(self.config),
+            target_label=self._target_label,
             X_WBox=self.grid.X_WBox,
             size_m=self.grid.size_m,
-            frames_integrated=np.array(self.frames_integrated, dtype=np.int64),
-            **{name.lstrip("_"): array for name, array in self._arrays().items()},
-        )
+            frames_integrated=self.frames_integrated,
+            arrays={name.lstrip("_"): array for name, array in self._arrays().items()},
+        ))
 
     @staticmethod
     def load(path) -> "LabelOccupancyMap":
-        """Reads a map written by :meth:`save`.
+        """Reads a map written by :meth:`save` (or in the format before it).
 
         Raises:
             ValueError: If the file is not a label map of a known format or its arrays do not
                 match its settings.
         """
-        with np.load(Path(path), allow_pickle=False) as data:
-            if "format_version" not in data or int(data["format_version"]) != _FILE_FORMAT_VERSION:
-                raise ValueError(f"{path} is not a label map file of format {_FILE_FORMAT_VERSION}")
-            config = LabelMapConfig(**json.loads(str(data["config_json"])))
-            label_map = LabelOccupancyMap(data["X_WBox"], data["size_m"], config)
-            for name, expected in label_map._arrays().items():
-                stored = data[name.lstrip("_")]
-                if stored.shape != expected.shape or stored.dtype != expected.dtype:
-                    raise ValueError(
-                        f"{path}: {name.lstrip('_')} has shape {stored.shape} dtype "
-                        f"{stored.dtype}, expected {expected.shape} {expected.dtype}"
-                    )
-                setattr(label_map, name, np.array(stored))
-            label_map._has_misses = bool(np.any(label_map._miss_shift))
-            label_map.frames_integrated = int(data["frames_integrated"])
+        contents = read_map_file(path, [name.lstrip("_") for name in _ARRAY_NAMES])
+        label_map = LabelOccupancyMap(
+            contents.X_WBox, contents.size_m, LabelMapConfig(**contents.config_fields),
+            contents.target_label,
+        )
+        for name, expected in label_map._arrays().items():
+            stored = contents.arrays[name.lstrip("_")]
+            if stored.shape != expected.shape or stored.dtype != expected.dtype:
+                raise ValueError(
+                    f"{path}: {name.lstrip('_')} has shape {stored.shape} dtype "
+                    f"{stored.dtype}, expected {expected.shape} {expected.dtype}"
+                )
+            setattr(label_map, name, stored)
+        label_map._has_misses = bool(np.any(label_map._miss_shift))
+        label_map.frames_integrated = contents.frames_integrated
         return label_map
 
 
-# --------------------------------------------------------------------------------------------
-# Segment geometry from voxel centers (also used by the metrics and the solid completion).
-
-
-def segment_centroid_W(points_W: np.ndarray) -> np.ndarray | None:
-    """Mean of (N, 3) points as float64, or None when N is 0."""
-    if len(points_W) == 0:
+def _checked_target_label(config: LabelMapConfig, target_label: int | None) -> int | None:
+    """The label a map built from ``config`` keeps alone, or None when it keeps them all."""
+    if not config.target_only:
         return None
-    return np.asarray(points_W, dtype=np.float64).mean(axis=0)
-
-
-def segment_axis_aligned_box_W(
-    points_W: np.ndarray, voxel_size_m: float
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """World-axis bounds of the voxel cubes centered at ``points_W`` (the grid's own axes are the
-    box's; this bounds the cubes' centers padded by half a voxel), or None when empty."""
-    if len(points_W) == 0:
-        return None
-    points_W = np.asarray(points_W, dtype=np.float64)
-    half = 0.5 * voxel_size_m
-    return points_W.min(axis=0) - half, points_W.max(axis=0) + half
-
-
-def segment_oriented_box_W(
-    points_W: np.ndarray, voxel_size_m: float
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """PCA-oriented bounding box of voxel centers, padded by one voxel per axis.
-
-    Returns:
-        ``(X_WObb, size_m)``: a 4x4 pose whose axes are the principal axes (largest extent
-        first, right-handed) centered on the box, and its (3,) edge lengths; None when empty.
-    """
-    if len(points_W) == 0:
-        return None
-    points_W = np.asarray(points_W, dtype=np.float64)
-    mean = points_W.mean(axis=0)
-    centered = points_W - mean
-    if len(points_W) >= 3:
-        _, eigenvectors = np.linalg.eigh(centered.T @ centered)
-        R_WObb = eigenvectors[:, ::-1].copy()
-    else:
-        R_WObb = np.eye(3)
-    if np.linalg.det(R_WObb) < 0:
-        R_WObb[:, 2] *= -1
-    p_Obb = centered @ R_WObb
-    lower, upper = p_Obb.min(axis=0), p_Obb.max(axis=0)
-    X_WObb = np.eye(4)
-    X_WObb[:3, :3] = R_WObb
-    X_WObb[:3, 3] = mean + R_WObb @ (0.5 * (lower + upper))
-    return X_WObb, (upper - lower) + voxel_size_m
-
-
-def label_palette_rgb(num_labels: int = 40) -> np.ndarray:
-    """(num_labels, 3) uint8 colors: the catalog item's main color, gray for background.
-
-    Labels beyond the catalog get a deterministic hue cycle.
-    """
-    palette = np.zeros((num_labels, 3), dtype=np.uint8)
-    palette[0] = (128, 128, 128)
-    for label in range(1, num_labels):
-        try:
-            rgb = item_by_label(label).colors[0]
-        except KeyError:
-            rgb = _hsv_to_rgb((label * 0.618034) % 1.0, 0.8, 0.9)
-        palette[label] = np.clip(np.round(np.asarray(rgb) * 255.0), 0, 255)
-    return palette
+    if target_label is None:
+        raise ValueError("LabelOccupancyMap: target_label is required when config.target_only")
+    if int(target_label) != target_label or not 0 <= target_label < config.num_labels:
+        raise ValueError(
+            f"LabelOccupancyMap: target_label must be an integer in [0, {config.num_labels}), "
+            f"got {target_label!r}"
+        )
+    return int(target_label)
 
 
 def probability_ramp_rgb(probability: np.ndarray) -> np.ndarray:
@@ -748,19 +575,3 @@ def probability_ramp_rgb(probability: np.ndarray) -> np.ndarray:
     t = np.clip((np.asarray(probability, dtype=np.float64) - 0.5) * 2.0, 0.0, 1.0)
     rgb = np.stack([t, 0.2 * np.ones_like(t), 1.0 - t], axis=-1)
     return np.round(rgb * 255.0).astype(np.uint8)
-
-
-def _hsv_to_rgb(hue: float, saturation: float, value: float) -> tuple[float, float, float]:
-    sector = int(hue * 6.0) % 6
-    fraction = hue * 6.0 - int(hue * 6.0)
-    p = value * (1 - saturation)
-    q = value * (1 - fraction * saturation)
-    t = value * (1 - (1 - fraction) * saturation)
-    return [
-        (value, t, p),
-        (q, value, p),
-        (p, value, t),
-        (p, q, value),
-        (t, p, value),
-        (value, p, q),
-    ][sector]

@@ -17,26 +17,11 @@ gets ``logit(p_miss)``, except in voxels that hold a return in this frame (occup
 OctoMap). Pixels without a return carve nothing. The pass costs O(voxels in the clip box) per frame
 whatever the image size, against O(pixels x ray length) for a traversal. A miss moves one shift
 per voxel, not 40 log-odds (see :class:`~shelfpick.perception.label_map.LabelOccupancyMap`).
-Voxels behind the return are counted as blocked, and, when their center is behind the return by
-at most ``shadow_thickness_m``, as shadowed by the return pixel's most probable label: the
-evidence :mod:`shelfpick.perception.solid_completion` completes interiors from.
 
-Measured with ``bench/map_benchmark.py`` (one 640x480 frame, 307,200 points, into a 0.45 x 0.30
-x 0.30 m bin) on the 2-core development machine while training and other jobs held it (load 9 to
-12), median per frame, ours vs OctoMap (``lazy_eval=False``) on the same points, over four runs,
-thread CPU time (wall-time ratios within 10 % of these, except (b) up to 37x):
-
-* 40 labels, 5 mm, carving: 32 to 36 ms vs ``insertPointCloud`` 1.03 to 1.08 s (30x to 34x).
-* 40 labels, 10 mm, carving: 12.6 to 13.5 ms vs 405 to 410 ms (30x to 32x).
-* target only, 1 mm, no carving, log-odds only: 12.3 to 12.5 ms vs ``updateNodes`` 133 to 142 ms
-  (10.7x to 11.4x; wall 10.2x to 12.2x). Of those 12.5 ms, about 9 go to the one-pass sums (the
-  grouping scratch lookups about 5.5, reading the target's probabilities about 3) and 3 to the
-  logit and the update. The numpy version (sort + ``reduceat``) took 16 to 19 ms of CPU on the
-  same frames. Tried and not faster: a hash table instead of the dense scratch, a branch-free
-  grouping loop, a scratch indexed box-y fastest.
-
-Carving by sampling every ray in numpy instead of the projective pass took 4.4 to 7.1 s (5 mm)
-and 2.1 to 3.4 s (10 mm) per frame for the free-space part alone.
+Speed against OctoMap on the same points: ``bench/map_benchmark.py`` (figures in the README).
+Tried for the hits and not faster: a hash table instead of the dense grouping scratch, a
+branch-free grouping loop, a scratch indexed box-y fastest. Carving by sampling every ray in numpy
+instead of the projective pass was two orders of magnitude slower.
 """
 
 from __future__ import annotations
@@ -69,13 +54,11 @@ class FrameUpdate:
         points_in_box: Returns that fell inside the clip box.
         voxels_hit: Voxels updated with a hit.
         voxels_carved: Voxels updated with a miss.
-        voxels_shadowed: (voxel, label) shadow counts incremented.
     """
 
     points_in_box: int = 0
     voxels_hit: int = 0
     voxels_carved: int = 0
-    voxels_shadowed: int = 0
 
 
 def integrate_frame(
@@ -85,7 +68,7 @@ def integrate_frame(
     intrinsics: CameraIntrinsics,
     X_WC,
 ) -> FrameUpdate:
-    """Fuses one frame into ``label_map`` in place (hits, then carving and shadows per config).
+    """Fuses one frame into ``label_map`` in place (hits, then carving per config).
 
     Args:
         label_map: The map to update.
@@ -114,12 +97,11 @@ def integrate_frame(
         label_map, depth, probabilities, intrinsics, X_BoxC
     )
     update = FrameUpdate(points_in_box=int(num_points), voxels_hit=int(hit_voxels.size))
-    if config.carve_free_space or config.track_shadows:
+    if config.carve_free_space:
         valid = valid_depth_mask(depth, config.min_depth_m, config.max_depth_m)
         depth_flat = np.where(valid, depth, np.float32(np.nan)).reshape(-1)
-        probability_rows = probabilities.reshape(-1, config.num_labels)
-        update.voxels_carved, update.voxels_shadowed = _integrate_projective(
-            label_map, depth_flat, probability_rows, intrinsics, X_BoxC, hit_voxels
+        update.voxels_carved = _carve_free_space(
+            label_map, depth_flat, intrinsics, X_BoxC, hit_voxels
         )
     label_map.frames_integrated += 1
     return update
@@ -128,7 +110,7 @@ def integrate_frame(
 def integrate_points(
     label_map: LabelOccupancyMap, points_W: np.ndarray, point_probabilities: np.ndarray
 ) -> FrameUpdate:
-    """Fuses one frame of already registered points as hits only (no carving, no shadows).
+    """Fuses one frame of already registered points as hits only (no carving).
 
     Args:
         label_map: The map to update in place.
@@ -264,15 +246,14 @@ def _apply_mean_probabilities(
     )
 
 
-def _integrate_projective(
+def _carve_free_space(
     label_map: LabelOccupancyMap,
     depth_flat: np.ndarray,
-    probability_rows: np.ndarray,
     intrinsics: CameraIntrinsics,
     X_BoxC: np.ndarray,
     hit_voxels: np.ndarray,
-) -> tuple[int, int]:
-    """Carves free voxels and counts blocked/shadowed ones; returns (carved, shadowed) counts.
+) -> int:
+    """Carves the voxels seen in front of a return (the projective pass); returns their count.
 
     Works on whole-grid arrays and masks rather than index lists: nearly every voxel of the
     clip box is in view, and a masked pass is cheaper than a gather and a scatter.
@@ -302,41 +283,16 @@ def _integrate_projective(
     pixels += column
     pixels[~in_view] = 0
     measured_depth = depth_flat.take(pixels)
-    # NaN (no return, or out of view) compares False both ways: neither free nor blocked.
+    # NaN (no return, or out of view) compares False: not free.
     measured_depth[~in_view] = np.nan
     margin_m = np.float32(config.carve_margin_voxels * grid.voxel_size_m)
     with np.errstate(invalid="ignore"):
-        surface_depth = measured_depth - margin_m
-        free = z < surface_depth
-        blocked = z >= surface_depth
-
-    num_carved = 0
-    if config.carve_free_space:
-        # Occupied wins: a voxel holding a return in this frame is not carved.
-        free[hit_voxels] = False
-        label_map.add_miss(free)
-        _increment_where(label_map.miss_count, free)
-        num_carved = int(np.count_nonzero(free))
-
-    _increment_where(label_map.blocked_count, blocked)
-
-    num_shadowed = 0
-    if config.track_shadows:
-        with np.errstate(invalid="ignore"):
-            # From the return on: a surface voxel whose center is in front of the surface is
-            # blocked (within the carving margin) but not shadowed.
-            shadowed = z >= measured_depth
-            measured_depth += np.float32(config.shadow_thickness_m)
-            shadowed &= z <= measured_depth
-        shadow_voxels = np.flatnonzero(shadowed)
-        pixel_labels = np.argmax(probability_rows[pixels[shadow_voxels]], axis=1)
-        if label_map.is_target_only:
-            flat = shadow_voxels[pixel_labels == label_map.labels[0]]
-        else:
-            flat = shadow_voxels * label_map.num_channels + pixel_labels
-        _increment(label_map.shadow_count.reshape(-1), flat)
-        num_shadowed = int(flat.size)
-    return num_carved, num_shadowed
+        free = z < measured_depth - margin_m
+    # Occupied wins: a voxel holding a return in this frame is not carved.
+    free[hit_voxels] = False
+    label_map.add_miss(free)
+    _increment_where(label_map.miss_count, free)
+    return int(np.count_nonzero(free))
 
 
 def _voxel_centers_C(grid, X_CBox: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -365,11 +321,3 @@ def _voxel_centers_C(grid, X_CBox: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 def _increment_where(counts: np.ndarray, mask: np.ndarray) -> None:
     """Saturating ``counts[mask] += 1`` over a whole-grid boolean mask."""
     np.add(counts, 1, out=counts, where=mask & (counts < COUNT_MAX))
-
-
-def _increment(counts: np.ndarray, indices: np.ndarray) -> None:
-    """Saturating ``counts[indices] += 1`` for unique indices."""
-    if indices.size == 0:
-        return
-    values = counts[indices]
-    counts[indices] = values + (values < COUNT_MAX)

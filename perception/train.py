@@ -27,13 +27,14 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from matplotlib.figure import Figure
 from torch.utils.data import ConcatDataset, DataLoader, Dataset
-from tqdm import tqdm
 
 from shelfpick.models.catalog import NUM_CLASSES, label_names
 from shelfpick.perception.dataset import AugmentConfig, SegmentationDataset
 from shelfpick.perception.fcn import DEFAULT_WIDTH, create_model, model_names
 from shelfpick.perception.seg_metrics import ConfusionMatrix
+from shelfpick.progress import Progress
 
 LOGGER = logging.getLogger(__name__)
 
@@ -94,21 +95,25 @@ class TrainConfig:
     num_threads: int = 2
     init_checkpoint: str = ""
 
-    def validate(self) -> None:
-        """Raises ValueError naming the first bad field."""
+    def validate(self, prefix: str = "TrainConfig") -> None:
+        """Raises ValueError naming the first bad field (``{prefix}.field``) and its value."""
         if self.model not in model_names():
-            raise ValueError(f"model {self.model!r} unknown; known: {', '.join(model_names())}")
+            raise ValueError(
+                f"{prefix}.model must be one of {', '.join(model_names())}, got {self.model!r}"
+            )
         positive = {"width": self.width, "iters": self.iters, "batch_size": self.batch_size,
                     "lr": self.lr, "val_every": self.val_every, "num_threads": self.num_threads}
         for name, value in positive.items():
             if not value > 0:
-                raise ValueError(f"{name} must be > 0, got {value}")
+                raise ValueError(f"{prefix}.{name} must be > 0, got {value!r}")
         if self.lr_schedule not in ("poly", "constant"):
-            raise ValueError(f"lr_schedule must be 'poly' or 'constant', got {self.lr_schedule!r}")
+            raise ValueError(
+                f"{prefix}.lr_schedule must be 'poly' or 'constant', got {self.lr_schedule!r}"
+            )
         if not self.data_dir:
-            raise ValueError("data_dir is required")
+            raise ValueError(f"{prefix}.data_dir is required, got {self.data_dir!r}")
         if not self.out_dir:
-            raise ValueError("out_dir is required")
+            raise ValueError(f"{prefix}.out_dir is required, got {self.out_dir!r}")
 
 
 def git_revision() -> str:
@@ -162,13 +167,10 @@ def evaluate(model: torch.nn.Module, dataset: Dataset, num_classes: int,
 
 def plot_learning_curve(history: list[dict], path: Path, title: str = "") -> None:
     """Saves loss / pixel accuracy / mean IU over iterations (train and validation) as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     iterations = [h["iteration"] for h in history]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    # A Figure of its own, not pyplot's: no backend or global figure state is involved.
+    fig = Figure(figsize=(13, 3.6))
+    axes = fig.subplots(1, 3)
     for axis, key, name in zip(axes, ("loss", "pixel_accuracy", "mean_iu"),
                                ("loss", "pixel accuracy", "mean IU"), strict=True):
         axis.plot(iterations, [h[f"train_{key}"] for h in history], "o-", ms=3, label="train")
@@ -184,7 +186,6 @@ def plot_learning_curve(history: list[dict], path: Path, title: str = "") -> Non
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def training_progress(config: TrainConfig, iteration: int, elapsed_s: float) -> float:
@@ -239,6 +240,10 @@ def _concatenated_split(data_dirs: list[str], split: str, augment: AugmentConfig
 def train(config: TrainConfig, progress: bool = True) -> dict:
     """Runs training; returns ``{"best_checkpoint", "last_checkpoint", "best_val", ...}``.
 
+    Args:
+        config: The run's settings.
+        progress: Show progress (a bar on a terminal, a line every few seconds in a log).
+
     Raises:
         ValueError: for a bad config field.
         FileNotFoundError: when the dataset header is missing.
@@ -248,153 +253,220 @@ def train(config: TrainConfig, progress: bool = True) -> dict:
     torch.manual_seed(config.seed)
     out_dir = Path(config.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    log_path = out_dir / "train.log"
-    log_file = log_path.open("a")
+    with _TrainLog(out_dir / "train.log") as log:
+        data = _TrainingData.load(config)
+        model = create_model(config.model, num_classes=config.num_classes, width=config.width,
+                             fc6_kernel_size=config.fc6_kernel_size,
+                             batch_norm=config.batch_norm, dropout=config.dropout)
+        trainable = [p for p in model.parameters() if p.requires_grad]
+        optimizer = torch.optim.Adam(trainable, lr=config.lr, betas=(config.beta1, config.beta2),
+                                     weight_decay=config.weight_decay)
+        if config.init_checkpoint:
+            _load_initial_weights(config, model, optimizer)
+        loader = DataLoader(data.train_set, batch_size=config.batch_size, shuffle=True,
+                            drop_last=True, num_workers=0,
+                            generator=torch.Generator().manual_seed(config.seed))
+        run = _TrainingRun(config, data, model, optimizer, out_dir, log, git_revision())
+        log(f"train {config.model} width {config.width}: {len(data.train_set)} train / "
+            f"{len(data.val_set)} val images of {data.image_size[0]}x{data.image_size[1]} from "
+            f"{data.names}; {sum(p.numel() for p in trainable)} parameters; config "
+            f"{json.dumps(data.record)}")
+        with Progress(config.iters, f"train {config.model}", enabled=progress) as bar:
+            run.loop(loader, bar)
+        return run.finish()
 
-    def log(message: str) -> None:
+
+class _TrainLog:
+    """``train.log`` in the output directory, each line time-stamped, echoed to the logger."""
+
+    def __init__(self, path: Path):
+        self._file = path.open("a")
+
+    def __call__(self, message: str) -> None:
         line = f"[{time.strftime('%H:%M:%S')}] {message}"
-        log_file.write(line + "\n")
-        log_file.flush()
+        self._file.write(line + "\n")
+        self._file.flush()
         LOGGER.info(message)
 
-    augment = AugmentConfig(crop_size=tuple(config.crop_size) if config.crop_size else None)
-    data_dirs = [config.data_dir, *config.extra_data_dirs]
-    data_names = ", ".join(data_dirs)
-    train_set = _concatenated_split(data_dirs, "train", augment=augment, seed=config.seed)
-    val_set = _concatenated_split(data_dirs, "val")
-    train_eval_set = _concatenated_split(data_dirs, "train")
-    if len(train_set) < config.batch_size:
-        raise ValueError(
-            f"the train split of {data_names} has {len(train_set)} samples, fewer than "
-            f"batch_size {config.batch_size}"
-        )
-    if len(val_set) == 0:
-        raise ValueError(f"the val split of {data_names} is empty")
-    headers = [part.header for part in train_set.datasets]
-    header = headers[0]
-    image_size = (header["image_size"]["width"], header["image_size"]["height"])
-    record = model_config(config, image_size)
-    record["dataset_seed"] = header.get("seed")
-    record["dataset_num_samples"] = sum(h.get("num_samples") or 0 for h in headers)
-    record["dataset_seeds"] = [h.get("seed") for h in headers]
+    def __enter__(self) -> _TrainLog:
+        return self
 
-    model = create_model(config.model, num_classes=config.num_classes, width=config.width,
-                         fc6_kernel_size=config.fc6_kernel_size, batch_norm=config.batch_norm,
-                         dropout=config.dropout)
-    trainable = [p for p in model.parameters() if p.requires_grad]
-    optimizer = torch.optim.Adam(trainable, lr=config.lr, betas=(config.beta1, config.beta2),
-                                 weight_decay=config.weight_decay)
-    if config.init_checkpoint:
-        _load_initial_weights(config, model, optimizer)
-    loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True, drop_last=True,
-                        num_workers=0, generator=torch.Generator().manual_seed(config.seed))
-    revision = git_revision()
-    log(f"train {config.model} width {config.width}: {len(train_set)} train / {len(val_set)} val "
-        f"images of {image_size[0]}x{image_size[1]} from {data_names}; "
-        f"{sum(p.numel() for p in trainable)} parameters; config {json.dumps(record)}")
+    def __exit__(self, *exc) -> None:
+        self._file.close()
 
-    history: list[dict] = []
-    best_val: dict | None = None
-    best_iteration = -1
-    interval_loss = 0.0
-    interval_batches = 0
-    interval_confusion = ConfusionMatrix(config.num_classes)
-    start_time = time.monotonic()
-    iteration = 0
-    batches = iter(loader)
-    bar = tqdm(total=config.iters, desc=f"train {config.model}", disable=not progress,
-               dynamic_ncols=True)
 
-    def checkpoint(val_metrics: dict) -> dict:
-        return {
-            "model_state": model.state_dict(),
-            "optimizer_state": optimizer.state_dict(),
-            "iteration": iteration,
-            "config": record,
-            "git_revision": revision,
-            "val_metrics": val_metrics,
-            "label_names": list(header.get("label_names") or label_names()),
-            "wall_time_s": time.monotonic() - start_time,
-        }
+@dataclasses.dataclass
+class _TrainingData:
+    """The splits of a run and what its checkpoints record about them."""
 
-    model.train()
-    stop = False
-    while not stop:
-        try:
-            rgb, label = next(batches)
-        except StopIteration:
-            batches = iter(loader)
-            rgb, label = next(batches)
-        current_lr = learning_rate(
-            config, training_progress(config, iteration, time.monotonic() - start_time))
-        for group in optimizer.param_groups:
+    train_set: ConcatDataset
+    val_set: ConcatDataset
+    train_eval_set: ConcatDataset
+    header: dict
+    image_size: tuple[int, int]
+    record: dict
+    names: str
+
+    @staticmethod
+    def load(config: TrainConfig) -> _TrainingData:
+        """Opens the datasets; raises ValueError when a split is too small for the run."""
+        augment = AugmentConfig(crop_size=tuple(config.crop_size) if config.crop_size else None)
+        data_dirs = [config.data_dir, *config.extra_data_dirs]
+        names = ", ".join(data_dirs)
+        train_set = _concatenated_split(data_dirs, "train", augment=augment, seed=config.seed)
+        val_set = _concatenated_split(data_dirs, "val")
+        train_eval_set = _concatenated_split(data_dirs, "train")
+        if len(train_set) < config.batch_size:
+            raise ValueError(
+                f"the train split of {names} has {len(train_set)} samples, fewer than "
+                f"batch_size {config.batch_size}"
+            )
+        if len(val_set) == 0:
+            raise ValueError(f"the val split of {names} is empty")
+        headers = [part.header for part in train_set.datasets]
+        header = headers[0]
+        image_size = (header["image_size"]["width"], header["image_size"]["height"])
+        record = model_config(config, image_size)
+        record["dataset_seed"] = header.get("seed")
+        record["dataset_num_samples"] = sum(h.get("num_samples") or 0 for h in headers)
+        record["dataset_seeds"] = [h.get("seed") for h in headers]
+        return _TrainingData(train_set, val_set, train_eval_set, header, image_size, record,
+                             names)
+
+
+class _TrainingRun:
+    """The state of a run: the iteration, the interval's training metrics and the best
+    validation so far; it steps, validates and writes the checkpoints."""
+
+    def __init__(self, config: TrainConfig, data: _TrainingData, model: torch.nn.Module,
+                 optimizer: torch.optim.Optimizer, out_dir: Path, log: _TrainLog,
+                 revision: str):
+        self.config = config
+        self.data = data
+        self.model = model
+        self.optimizer = optimizer
+        self.out_dir = out_dir
+        self.log = log
+        self.revision = revision
+        self.history: list[dict] = []
+        self.best_val: dict | None = None
+        self.best_iteration = -1
+        self.interval_loss = 0.0
+        self.interval_batches = 0
+        self.interval_confusion = ConfusionMatrix(config.num_classes)
+        self.start_time = time.monotonic()
+        self.iteration = 0
+
+    def loop(self, loader: DataLoader, bar: Progress) -> None:
+        """Trains until the iterations or the wall-time budget run out."""
+        config = self.config
+        batches = iter(loader)
+        self.model.train()
+        stop = False
+        while not stop:
+            try:
+                rgb, label = next(batches)
+            except StopIteration:
+                batches = iter(loader)
+                rgb, label = next(batches)
+            current_lr = learning_rate(
+                config, training_progress(config, self.iteration, self._elapsed_s()))
+            loss_value = self._step(rgb, label, current_lr)
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss_value:.3f}")
+            out_of_time = config.max_wall_s > 0 and self._elapsed_s() >= config.max_wall_s
+            stop = self.iteration >= config.iters or out_of_time
+            if self.iteration % config.val_every == 0 or stop:
+                self._validate(current_lr)
+                if out_of_time and self.iteration < config.iters:
+                    self.log(f"stopping at iteration {self.iteration}: max_wall_s "
+                             f"{config.max_wall_s} reached")
+
+    def _elapsed_s(self) -> float:
+        return time.monotonic() - self.start_time
+
+    def _step(self, rgb: torch.Tensor, label: torch.Tensor, current_lr: float) -> float:
+        """One optimizer step; returns its loss."""
+        for group in self.optimizer.param_groups:
             group["lr"] = current_lr
-        logits = model(rgb)
+        logits = self.model(rgb)
         loss = F.cross_entropy(logits, label)
-        optimizer.zero_grad(set_to_none=True)
+        self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        optimizer.step()
-        iteration += 1
+        self.optimizer.step()
+        self.iteration += 1
         loss_value = loss.item()
         if not math.isfinite(loss_value):
-            raise RuntimeError(f"training diverged at iteration {iteration}: loss {loss_value}")
-        interval_loss += loss_value
-        interval_batches += 1
-        interval_confusion.update(label.numpy(), logits.detach().argmax(dim=1).numpy())
-        bar.update(1)
-        bar.set_postfix(loss=f"{loss_value:.3f}")
+            raise RuntimeError(
+                f"training diverged at iteration {self.iteration}: loss {loss_value}")
+        self.interval_loss += loss_value
+        self.interval_batches += 1
+        self.interval_confusion.update(label.numpy(), logits.detach().argmax(dim=1).numpy())
+        return loss_value
 
-        elapsed = time.monotonic() - start_time
-        out_of_time = config.max_wall_s > 0 and elapsed >= config.max_wall_s
-        stop = iteration >= config.iters or out_of_time
-        if iteration % config.val_every != 0 and not stop:
-            continue
-        val = evaluate(model, val_set, config.num_classes, max_images=config.max_val_images)
+    def _validate(self, current_lr: float) -> None:
+        """Validates, records the interval, writes the checkpoints, history and curve."""
+        config = self.config
+        val = evaluate(self.model, self.data.val_set, config.num_classes,
+                       max_images=config.max_val_images)
+        confusion = self.interval_confusion
         entry = {
-            "iteration": iteration,
-            "elapsed_s": round(time.monotonic() - start_time, 1),
+            "iteration": self.iteration,
+            "elapsed_s": round(self._elapsed_s(), 1),
             "lr": current_lr,
-            "train_loss": interval_loss / max(interval_batches, 1),
-            "train_pixel_accuracy": interval_confusion.pixel_accuracy(),
-            "train_mean_iu": interval_confusion.mean_iu(),
+            "train_loss": self.interval_loss / max(self.interval_batches, 1),
+            "train_pixel_accuracy": confusion.pixel_accuracy(),
+            "train_mean_iu": confusion.mean_iu(),
             "val_loss": val["loss"],
             "val_pixel_accuracy": val["pixel_accuracy"],
             "val_mean_iu": val["mean_iu"],
         }
-        history.append(entry)
-        interval_loss, interval_batches = 0.0, 0
-        interval_confusion.reset()
-        improved = best_val is None or val["mean_iu"] > best_val["mean_iu"]
+        self.history.append(entry)
+        self.interval_loss, self.interval_batches = 0.0, 0
+        confusion.reset()
+        improved = self.best_val is None or val["mean_iu"] > self.best_val["mean_iu"]
         if improved:
-            best_val, best_iteration = val, iteration
-            torch.save(checkpoint(val), out_dir / "best.pt")
-        torch.save(checkpoint(val), out_dir / "last.pt")
-        (out_dir / "history.json").write_text(json.dumps(history, indent=1) + "\n")
-        plot_learning_curve(history, out_dir / "learning_curve.png",
+            self.best_val, self.best_iteration = val, self.iteration
+            torch.save(self._checkpoint(val), self.out_dir / "best.pt")
+        torch.save(self._checkpoint(val), self.out_dir / "last.pt")
+        (self.out_dir / "history.json").write_text(json.dumps(self.history, indent=1) + "\n")
+        plot_learning_curve(self.history, self.out_dir / "learning_curve.png",
                             title=f"{config.model} width {config.width}")
-        log(f"it {iteration} ({entry['elapsed_s']:.0f} s) train loss {entry['train_loss']:.4f} "
-            f"acc {entry['train_pixel_accuracy']:.4f} mIU {entry['train_mean_iu']:.4f} | "
-            f"val loss {val['loss']:.4f} acc {val['pixel_accuracy']:.4f} "
-            f"mIU {val['mean_iu']:.4f}{' (best)' if improved else ''}")
-        if out_of_time and iteration < config.iters:
-            log(f"stopping at iteration {iteration}: max_wall_s {config.max_wall_s} reached")
-    bar.close()
-    wall_time_s = time.monotonic() - start_time
-    train_val = evaluate(model, train_eval_set, config.num_classes, max_images=200)
-    summary = {
-        "best_checkpoint": str(out_dir / "best.pt"),
-        "last_checkpoint": str(out_dir / "last.pt"),
-        "best_iteration": best_iteration,
-        "best_val": {k: v for k, v in best_val.items() if k != "per_class_iu"},
-        "iterations": iteration,
-        "wall_time_s": round(wall_time_s, 1),
-        "last_train_eval_200": {k: v for k, v in train_val.items() if k != "per_class_iu"},
-        "history": history,
-    }
-    (out_dir / "summary.json").write_text(
-        json.dumps({k: v for k, v in summary.items() if k != "history"}, indent=1) + "\n")
-    log(f"done: {iteration} iterations in {wall_time_s:.0f} s; best val mIU "
-        f"{best_val['mean_iu']:.4f} at iteration {best_iteration}")
-    log_file.close()
-    return summary
+        self.log(f"it {self.iteration} ({entry['elapsed_s']:.0f} s) train loss "
+                 f"{entry['train_loss']:.4f} acc {entry['train_pixel_accuracy']:.4f} mIU "
+                 f"{entry['train_mean_iu']:.4f} | val loss {val['loss']:.4f} acc "
+                 f"{val['pixel_accuracy']:.4f} mIU {val['mean_iu']:.4f}"
+                 f"{' (best)' if improved else ''}")
 
+    def _checkpoint(self, val_metrics: dict) -> dict:
+        return {
+            "model_state": self.model.state_dict(),
+            "optimizer_state": self.optimizer.state_dict(),
+            "iteration": self.iteration,
+            "config": self.data.record,
+            "git_revision": self.revision,
+            "val_metrics": val_metrics,
+            "label_names": list(self.data.header.get("label_names") or label_names()),
+            "wall_time_s": self._elapsed_s(),
+        }
+
+    def finish(self) -> dict:
+        """Evaluates on (up to 200 images of) the train split; writes and returns the summary."""
+        wall_time_s = self._elapsed_s()
+        train_val = evaluate(self.model, self.data.train_eval_set, self.config.num_classes,
+                             max_images=200)
+        summary = {
+            "best_checkpoint": str(self.out_dir / "best.pt"),
+            "last_checkpoint": str(self.out_dir / "last.pt"),
+            "best_iteration": self.best_iteration,
+            "best_val": {k: v for k, v in self.best_val.items() if k != "per_class_iu"},
+            "iterations": self.iteration,
+            "wall_time_s": round(wall_time_s, 1),
+            "last_train_eval_200": {k: v for k, v in train_val.items() if k != "per_class_iu"},
+            "history": self.history,
+        }
+        (self.out_dir / "summary.json").write_text(
+            json.dumps({k: v for k, v in summary.items() if k != "history"}, indent=1) + "\n")
+        self.log(f"done: {self.iteration} iterations in {wall_time_s:.0f} s; best val mIU "
+                 f"{self.best_val['mean_iu']:.4f} at iteration {self.best_iteration}")
+        return summary

@@ -20,8 +20,6 @@ tool frame, and the palm face is half a finger behind the tool):
 * lift: high enough that the item's bottom clears the bin's front lip on the way out.
 """
 
-from __future__ import annotations
-
 import dataclasses
 
 import numpy as np
@@ -109,17 +107,21 @@ class GraspConfig:
     wrist_lip_clearance_m: float = 0.012
     max_pitch_deg: float = 40.0
 
-    def validate(self) -> None:
-        """Raises ValueError naming the first bad field."""
+    def validate(self, prefix: str = "GraspConfig") -> None:
+        """Raises ValueError naming the first bad field and its value.
+
+        Args:
+            prefix: How the message names this config (e.g. ``"controller.grasp"``).
+        """
         if self.closing_axis not in ("horizontal", "vertical"):
             raise ValueError(
-                f"GraspConfig.closing_axis must be 'horizontal' or 'vertical', got "
+                f"{prefix}.closing_axis must be 'horizontal' or 'vertical', got "
                 f"{self.closing_axis!r}"
             )
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if field.name != "closing_axis" and not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"GraspConfig.{field.name} must be >= 0, got {value!r}")
+                raise ValueError(f"{prefix}.{field.name} must be >= 0, got {value!r}")
 
 
 @dataclasses.dataclass
@@ -201,6 +203,139 @@ def bin_lip_height_W(bin_name: str, X_WShelf: RigidTransform) -> float:
     raise ValueError(f"unknown bin {bin_name!r}")
 
 
+@dataclasses.dataclass(frozen=True)
+class ItemExtent:
+    """The target's extent from its voxel centers, in the bin frame (x toward the opening, z up).
+
+    Attributes:
+        centroid_Bin: The centroid (the reach target).
+        width_m: Extent along the closing axis (between voxel centers: the item's faces lie half
+            a voxel beyond; the voxels are small).
+        bottom_z_Bin: Height of the lowest voxel.
+        height_m: From the lowest voxel to the top layer (:func:`item_top_z`).
+        front_x_Bin: The voxel nearest the bin's opening.
+    """
+
+    centroid_Bin: np.ndarray
+    width_m: float
+    bottom_z_Bin: float
+    height_m: float
+    front_x_Bin: float
+
+    @property
+    def top_z_Bin(self) -> float:
+        """Height of the item's top."""
+        return self.bottom_z_Bin + self.height_m
+
+
+def item_extent_Bin(
+    points_W: np.ndarray, centroid_W: np.ndarray, X_WBin: RigidTransform, closing_W: np.ndarray
+) -> ItemExtent:
+    """Measures the target's voxels (checked (N, 3) centers) in the bin frame ``X_WBin``."""
+    points_Bin = X_WBin.inverse().multiply(points_W.T).T
+    closing_Bin = X_WBin.rotation().inverse() @ closing_W
+    extent_along_closing = points_Bin @ closing_Bin
+    bottom_z_Bin = float(points_Bin[:, 2].min())
+    return ItemExtent(
+        centroid_Bin=X_WBin.inverse() @ centroid_W,
+        width_m=float(extent_along_closing.max() - extent_along_closing.min()),
+        bottom_z_Bin=bottom_z_Bin,
+        height_m=float(item_top_z(points_Bin[:, 2]) - bottom_z_Bin),
+        front_x_Bin=float(points_Bin[:, 0].max()),
+    )
+
+
+def finger_openings_m(item_width_m: float, config: GraspConfig) -> tuple[float, float]:
+    """Returns the per-finger ``(opening while approaching, command while holding)``.
+
+    Raises:
+        GraspDecisionError: when the item does not fit between the open fingers.
+    """
+    max_gap_m = 2 * GRIPPER_OPEN_M
+    gap_m = max(item_width_m + 2 * config.finger_gap_margin_m, config.min_finger_gap_m)
+    if item_width_m + 0.01 > max_gap_m:
+        raise GraspDecisionError(
+            f"the target is {item_width_m:.3f} m wide along the closing axis; the open gripper "
+            f"spans {max_gap_m:.3f} m"
+        )
+    gap_m = min(gap_m, max_gap_m)
+    return float(gap_m / 2), float(max(0.0, item_width_m / 2 - config.squeeze_m))
+
+
+def tool_height_and_pitch(
+    centroid_z_Bin: float, floor_z_Bin: float, lip_z_Bin: float, config: GraspConfig
+) -> tuple[float, float]:
+    """Returns the tool's height in the bin frame and the approach's downward pitch (rad).
+
+    Height and pitch depend on each other: a low tool needs the hand pitched down so the wrist
+    (and the forearm behind it) clears the lip, and a pitched hand reaches lower with its
+    fingertips, which raises the lowest tool height. Fixed-point steps settle both.
+    """
+    pitch_rad = 0.0
+    for _ in range(50):
+        lowest_tool_z_Bin = (
+            floor_z_Bin + hand_drop_below_tool_m(pitch_rad) + config.palm_floor_clearance_m
+        )
+        tool_z_Bin = max(centroid_z_Bin, lowest_tool_z_Bin)
+        wrist_rise_needed_m = (
+            lip_z_Bin + FOREARM_RADIUS_M + config.wrist_lip_clearance_m - tool_z_Bin
+        )
+        sin_pitch = np.clip(wrist_rise_needed_m / WRIST_TO_TOOL_M, 0.0, 1.0)
+        pitch_rad = float(min(np.arcsin(sin_pitch), np.deg2rad(config.max_pitch_deg)))
+    return tool_z_Bin, pitch_rad
+
+
+def tool_depth_x_Bin(
+    item: ItemExtent, tool_z_Bin: float, pitch_rad: float, config: GraspConfig
+) -> float:
+    """Returns the tool's depth (bin x, decreasing into the bin).
+
+    The centroid's when the palm passes over the item's top (a flat item under a pitched hand);
+    otherwise no more than ``max_pad_overhang_m`` past the item's nearest face, so the palm stays
+    in front of the item.
+    """
+    palm_lowest_z_Bin = tool_z_Bin - palm_drop_below_tool_m(pitch_rad)
+    if palm_lowest_z_Bin >= item.top_z_Bin + config.palm_item_clearance_m:
+        return float(item.centroid_Bin[0])
+    return max(item.centroid_Bin[0], item.front_x_Bin - config.max_pad_overhang_m)
+
+
+def lift_height_m(
+    item: ItemExtent,
+    tool_z_Bin: float,
+    pitch_rad: float,
+    lip_z_Bin: float,
+    ceiling_z_Bin: float,
+    config: GraspConfig,
+) -> float:
+    """Returns how far the tool rises from the grasp: both the item's bottom and the hand's
+    lowest point clear the lip, and under a low ceiling as far as it allows (the reach IK then
+    reports what cannot pass)."""
+    hand_bottom_below_tool_m = hand_drop_below_tool_m(pitch_rad)
+    lift_for_item = lip_z_Bin + config.lip_clearance_m - item.bottom_z_Bin
+    lift_for_hand = lip_z_Bin + config.lip_clearance_m - (tool_z_Bin - hand_bottom_below_tool_m)
+    ceiling_room = (
+        ceiling_z_Bin
+        - 0.03
+        - max(
+            tool_z_Bin + WRIST_TO_TOOL_M * np.sin(pitch_rad) + FOREARM_RADIUS_M,
+            item.top_z_Bin,
+        )
+    )
+    lift_m = float(max(lift_for_item, lift_for_hand, 0.02))
+    return float(min(lift_m, max(ceiling_room, 0.0)))
+
+
+def _grasp_axes_W(X_WShelf: RigidTransform, closing_axis: str):
+    """The approach (into the bin), closing and up directions in world."""
+    R_WShelf = X_WShelf.rotation()
+    approach_W = R_WShelf @ np.array([-1.0, 0.0, 0.0])
+    across_W = R_WShelf @ np.array([0.0, 1.0, 0.0])
+    up_W = R_WShelf @ np.array([0.0, 0.0, 1.0])
+    closing_W = across_W if closing_axis == "horizontal" else up_W
+    return approach_W, closing_W, up_W
+
+
 def decide_grasp(
     target_points_W: np.ndarray,
     centroid_W: np.ndarray,
@@ -233,99 +368,36 @@ def decide_grasp(
         raise ValueError(f"centroid_W must be finite, got {centroid_W}")
     bin_box_W = bin_inner_box_W(bin_name, X_WShelf)
     X_WBin = bin_box_W.X_ShelfBin
-    R_WShelf = X_WShelf.rotation()
-    approach_W = R_WShelf @ np.array([-1.0, 0.0, 0.0])
-    across_W = R_WShelf @ np.array([0.0, 1.0, 0.0])
-    up_W = R_WShelf @ np.array([0.0, 0.0, 1.0])
-    if config.closing_axis == "horizontal":
-        closing_W = across_W
-    else:
-        closing_W = up_W
-    points_Bin = X_WBin.inverse().multiply(points_W.T).T
-    centroid_Bin = X_WBin.inverse() @ centroid_W
     half_bin = bin_box_W.half_size_m
-    floor_z_Bin = -half_bin[2]
-    front_x_Bin = half_bin[0]
-    closing_Bin = X_WBin.rotation().inverse() @ closing_W
-    extent_along_closing = points_Bin @ closing_Bin
-    # Voxel centers: the item's faces lie half a voxel beyond; the caller's voxels are small.
-    item_width_m = float(extent_along_closing.max() - extent_along_closing.min())
-    item_bottom_z_Bin = float(points_Bin[:, 2].min())
-    item_height_m = float(item_top_z(points_Bin[:, 2]) - item_bottom_z_Bin)
-    item_front_x_Bin = float(points_Bin[:, 0].max())
+    approach_W, closing_W, up_W = _grasp_axes_W(X_WShelf, config.closing_axis)
+    item = item_extent_Bin(points_W, centroid_W, X_WBin, closing_W)
+    finger_open_m, finger_closed_m = finger_openings_m(item.width_m, config)
 
-    max_gap_m = 2 * GRIPPER_OPEN_M
-    gap_m = max(item_width_m + 2 * config.finger_gap_margin_m, config.min_finger_gap_m)
-    if item_width_m + 0.01 > max_gap_m:
-        raise GraspDecisionError(
-            f"the target is {item_width_m:.3f} m wide along the closing axis; the open gripper "
-            f"spans {max_gap_m:.3f} m"
-        )
-    gap_m = min(gap_m, max_gap_m)
-    finger_open_m = gap_m / 2
-    finger_closed_m = max(0.0, item_width_m / 2 - config.squeeze_m)
-
-    lip_z_W = bin_lip_height_W(bin_name, X_WShelf)
-    lip_z_Bin = lip_z_W - float(X_WBin.translation()[2])
-    # Height and pitch depend on each other: a low tool needs the hand pitched down so the wrist
-    # (and the forearm behind it) clears the lip, and a pitched hand reaches lower with its
-    # fingertips, which raises the lowest tool height. Fixed-point steps settle both.
-    pitch_rad = 0.0
-    for _ in range(50):
-        lowest_tool_z_Bin = (
-            floor_z_Bin + hand_drop_below_tool_m(pitch_rad) + config.palm_floor_clearance_m
-        )
-        tool_z_Bin = max(centroid_Bin[2], lowest_tool_z_Bin)
-        wrist_rise_needed_m = (
-            lip_z_Bin + FOREARM_RADIUS_M + config.wrist_lip_clearance_m - tool_z_Bin
-        )
-        sin_pitch = np.clip(wrist_rise_needed_m / WRIST_TO_TOOL_M, 0.0, 1.0)
-        pitch_rad = float(min(np.arcsin(sin_pitch), np.deg2rad(config.max_pitch_deg)))
-    # Depth (bin x decreases into the bin): the centroid's when the palm passes over the item's
-    # top (a flat item under a pitched hand); otherwise no more than ``max_pad_overhang_m`` past
-    # the item's nearest face, so the palm stays in front of the item.
-    item_top_z_Bin = item_bottom_z_Bin + item_height_m
-    palm_lowest_z_Bin = tool_z_Bin - palm_drop_below_tool_m(pitch_rad)
-    if palm_lowest_z_Bin >= item_top_z_Bin + config.palm_item_clearance_m:
-        tool_x_Bin = float(centroid_Bin[0])
-    else:
-        tool_x_Bin = max(centroid_Bin[0], item_front_x_Bin - config.max_pad_overhang_m)
-    p_BinGrasp = np.array([tool_x_Bin, centroid_Bin[1], tool_z_Bin])
-    R_WTool = tool_rotation_W(approach_W, closing_W, up_W, pitch_rad)
-
-    # Lift so that both the item's bottom and the hand's lowest point clear the lip.
-    hand_bottom_below_tool_m = hand_drop_below_tool_m(pitch_rad)
-    lift_for_item = lip_z_Bin + config.lip_clearance_m - item_bottom_z_Bin
-    lift_for_hand = lip_z_Bin + config.lip_clearance_m - (tool_z_Bin - hand_bottom_below_tool_m)
-    ceiling_room = (
-        half_bin[2]
-        - 0.03
-        - max(
-            tool_z_Bin + WRIST_TO_TOOL_M * np.sin(pitch_rad) + FOREARM_RADIUS_M,
-            item_bottom_z_Bin + item_height_m,
-        )
+    lip_z_Bin = bin_lip_height_W(bin_name, X_WShelf) - float(X_WBin.translation()[2])
+    tool_z_Bin, pitch_rad = tool_height_and_pitch(
+        item.centroid_Bin[2], -half_bin[2], lip_z_Bin, config
     )
-    lift_m = float(max(lift_for_item, lift_for_hand, 0.02))
-    # Under a low ceiling lift as far as it allows: the reach IK reports what cannot pass.
-    lift_m = float(min(lift_m, max(ceiling_room, 0.0)))
+    tool_x_Bin = tool_depth_x_Bin(item, tool_z_Bin, pitch_rad, config)
+    p_BinGrasp = np.array([tool_x_Bin, item.centroid_Bin[1], tool_z_Bin])
+    lift_m = lift_height_m(item, tool_z_Bin, pitch_rad, lip_z_Bin, half_bin[2], config)
     p_BinAbove = p_BinGrasp + np.array([0.0, 0.0, lift_m])
     # Outside the bin: the fingertips (half a finger ahead of the tool) stop short of the front.
-    pregrasp_x_Bin = front_x_Bin + FINGER_LENGTH_M / 2 + pregrasp_standoff_m
+    pregrasp_x_Bin = half_bin[0] + FINGER_LENGTH_M / 2 + pregrasp_standoff_m
     p_BinPregrasp = np.array([pregrasp_x_Bin, p_BinAbove[1], p_BinAbove[2]])
 
-    X_WToolGrasp = RigidTransform(R_WTool, X_WBin @ p_BinGrasp)
+    R_WTool = tool_rotation_W(approach_W, closing_W, up_W, pitch_rad)
     return GraspDecision(
         arm=choose_arm(centroid_W, X_WBase),
-        X_WToolGrasp=X_WToolGrasp,
+        X_WToolGrasp=RigidTransform(R_WTool, X_WBin @ p_BinGrasp),
         p_WToolAbove=X_WBin @ p_BinAbove,
         p_WToolPregrasp=X_WBin @ p_BinPregrasp,
-        finger_open_m=float(finger_open_m),
-        finger_closed_m=float(finger_closed_m),
-        item_width_m=item_width_m,
-        item_height_m=item_height_m,
+        finger_open_m=finger_open_m,
+        finger_closed_m=finger_closed_m,
+        item_width_m=item.width_m,
+        item_height_m=item.height_m,
         lift_m=lift_m,
         pitch_rad=pitch_rad,
-        tool_above_item_bottom_m=float(tool_z_Bin - item_bottom_z_Bin),
+        tool_above_item_bottom_m=float(tool_z_Bin - item.bottom_z_Bin),
     )
 
 

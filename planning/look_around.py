@@ -11,9 +11,8 @@ A viewpoint is three joint targets, ``squat`` (m, 0 = standing tall, negative = 
 arms) is the caller's.
 """
 
-from __future__ import annotations
-
 import dataclasses
+import math
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -21,18 +20,49 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 
 from shelfpick.models.humanoid import CAMERA_FRAME, HEAD_JOINTS, SQUAT_JOINT, SQUAT_RANGE_M
-from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
+from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W, checkerboard_corners_Shelf
 
 _AIM_ITERATIONS = 12
 _AIM_TOLERANCE_RAD = 1e-9
 
 
+_MAX_PITCH_OFFSET_DEG = 60.0
+
+
+def _check_views(
+    prefix: str, standing_heights_lowered_m: list[float], head_pitch_offsets_deg: list[float]
+) -> None:
+    """Raises ValueError naming the first bad height or pitch offset (shared by both configs)."""
+    lowest_m = -SQUAT_RANGE_M[0]
+    if not standing_heights_lowered_m:
+        raise ValueError(
+            f"{prefix}.standing_heights_lowered_m must not be empty, got "
+            f"{standing_heights_lowered_m!r}"
+        )
+    for index, value in enumerate(standing_heights_lowered_m):
+        if not (math.isfinite(value) and 0.0 <= value <= lowest_m + 1e-12):
+            raise ValueError(
+                f"{prefix}.standing_heights_lowered_m[{index}] must be in [0, {lowest_m:g}] m, "
+                f"got {value!r}"
+            )
+    if not head_pitch_offsets_deg:
+        raise ValueError(
+            f"{prefix}.head_pitch_offsets_deg must not be empty, got {head_pitch_offsets_deg!r}"
+        )
+    for index, value in enumerate(head_pitch_offsets_deg):
+        if not (math.isfinite(value) and abs(value) <= _MAX_PITCH_OFFSET_DEG):
+            raise ValueError(
+                f"{prefix}.head_pitch_offsets_deg[{index}] must be finite and within "
+                f"+-{_MAX_PITCH_OFFSET_DEG:g} deg, got {value!r}"
+            )
+
+
 @dataclasses.dataclass
 class LookAroundConfig:
-    """Where the look-around looks from (the paper's 12 views by default).
+    """Where the look-around looks from (the paper's 12 views by default), and how it waits.
 
-    Loadable with ``pydrake.common.yaml.yaml_load_typed``; the field names match the scenario's
-    ``look_around`` section so :meth:`from_spec` can copy it.
+    This is the scenario's ``look_around`` block as is (loadable with
+    ``pydrake.common.yaml.yaml_load_typed``, so this module keeps real annotations).
 
     Attributes:
         standing_heights_lowered_m: How far the legs are lowered at each standing height (m,
@@ -41,6 +71,8 @@ class LookAroundConfig:
             the camera at the bin's center, in the order visited at each height.
         head_yaw_toward_bin: Pan the head so the bin's center is on the image's vertical center
             line; when False the pan stays at 0.
+        settle_before_view_s: Time at a viewpoint, once the posture is reached, before the view is
+            captured (the map fuses only frames from a still camera).
     """
 
     standing_heights_lowered_m: list[float] = dataclasses.field(
@@ -50,35 +82,20 @@ class LookAroundConfig:
         default_factory=lambda: [-15.0, 0.0, 15.0]
     )
     head_yaw_toward_bin: bool = True
+    settle_before_view_s: float = 1.0
 
-    def validate(self) -> None:
-        """Raises ValueError naming the first bad field and value."""
-        lowest_m = -SQUAT_RANGE_M[0]
-        if not self.standing_heights_lowered_m:
-            raise ValueError("LookAroundConfig.standing_heights_lowered_m must not be empty")
-        for value in self.standing_heights_lowered_m:
-            if not (np.isfinite(value) and 0.0 <= value <= lowest_m + 1e-12):
-                raise ValueError(
-                    f"LookAroundConfig.standing_heights_lowered_m has {value}: each must be in "
-                    f"[0, {lowest_m}] m"
-                )
-        if not self.head_pitch_offsets_deg:
-            raise ValueError("LookAroundConfig.head_pitch_offsets_deg must not be empty")
-        for value in self.head_pitch_offsets_deg:
-            if not (np.isfinite(value) and abs(value) <= 60.0):
-                raise ValueError(
-                    f"LookAroundConfig.head_pitch_offsets_deg has {value}: each must be finite "
-                    "and within +-60 deg"
-                )
+    def validate(self, prefix: str = "LookAroundConfig") -> None:
+        """Raises ValueError naming the first bad field and its value.
 
-    @staticmethod
-    def from_spec(spec) -> LookAroundConfig:
-        """Copies the matching fields of a scenario's ``LookAroundSpec`` (or any look-alike)."""
-        return LookAroundConfig(
-            standing_heights_lowered_m=[float(v) for v in spec.standing_heights_lowered_m],
-            head_pitch_offsets_deg=[float(v) for v in spec.head_pitch_offsets_deg],
-            head_yaw_toward_bin=bool(spec.head_yaw_toward_bin),
-        )
+        Args:
+            prefix: How the message names this config (e.g. ``"look_around"`` in a scenario).
+        """
+        _check_views(prefix, self.standing_heights_lowered_m, self.head_pitch_offsets_deg)
+        settle = self.settle_before_view_s
+        if not (math.isfinite(settle) and settle >= 0):
+            raise ValueError(
+                f"{prefix}.settle_before_view_s must be finite and >= 0, got {settle!r}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,11 +255,17 @@ class LocalizationViewsConfig:
         default_factory=lambda: [-12.0, -9.0, -6.0]
     )
 
+    def validate(self, prefix: str = "LocalizationViewsConfig") -> None:
+        """Raises ValueError naming the first bad field and its value.
+
+        Args:
+            prefix: How the message names this config.
+        """
+        _check_views(prefix, self.standing_heights_lowered_m, self.head_pitch_offsets_deg)
+
 
 def checkerboard_aim_point_W(X_WShelf: RigidTransform) -> np.ndarray:
     """The center of the checkerboard's inner-corner grid, in world."""
-    from shelfpick.models.shelf import checkerboard_corners_Shelf
-
     return X_WShelf @ checkerboard_corners_Shelf().mean(axis=0)
 
 
@@ -264,11 +287,12 @@ def localization_viewpoints(
         config: Heights and pitch offsets.
     """
     config = config if config is not None else LocalizationViewsConfig()
+    config.validate()
     look = LookAroundConfig(
         standing_heights_lowered_m=list(config.standing_heights_lowered_m),
         head_pitch_offsets_deg=list(config.head_pitch_offsets_deg),
         head_yaw_toward_bin=True,
     )
-    look.validate()
-    return _viewpoints_at(plant, humanoid, q_standing, checkerboard_aim_point_W(X_WShelf_prior),
-                          look)
+    return _viewpoints_at(
+        plant, humanoid, q_standing, checkerboard_aim_point_W(X_WShelf_prior), look
+    )

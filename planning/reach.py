@@ -16,8 +16,6 @@ grasp (inside, lifted) -> grasp -> lift (= above) -> retract (= pre-grasp) -> pl
 Infeasible IK raises :class:`ReachPlanError` with reason ``reach_infeasible`` and a detail.
 """
 
-from __future__ import annotations
-
 import dataclasses
 
 import numpy as np
@@ -104,14 +102,18 @@ class ReachConfig:
     num_approach_waypoints: int = 2
     max_seeds: int = 3
 
-    def validate(self) -> None:
-        """Raises ValueError naming the first bad field."""
+    def validate(self, prefix: str = "ReachConfig") -> None:
+        """Raises ValueError naming the first bad field and its value.
+
+        Args:
+            prefix: How the message names this config (e.g. ``"controller.reach"``).
+        """
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"ReachConfig.{field.name} must be >= 0, got {value!r}")
+                raise ValueError(f"{prefix}.{field.name} must be >= 0, got {value!r}")
         if self.max_seeds < 1:
-            raise ValueError(f"ReachConfig.max_seeds must be >= 1, got {self.max_seeds!r}")
+            raise ValueError(f"{prefix}.max_seeds must be >= 1, got {self.max_seeds!r}")
 
 
 @dataclasses.dataclass
@@ -198,6 +200,81 @@ def _free_joints(arm: str, move_base: bool) -> list[str]:
     return joints
 
 
+def free_joint_bounds(
+    model: PlanningModel, q_current: np.ndarray, free: list[str], max_base_step_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Returns the ``(lower, upper)`` position bounds of an IK: the ``free`` joints within their
+    limits (the base within ``max_base_step_m`` of where it stands and a quarter turn either
+    way), every other joint fixed at ``q_current``."""
+    plant = model.plant
+    lower = np.array(q_current)
+    upper = np.array(q_current)
+    for name in free:
+        index = model.joint_index(name)
+        joint = plant.GetJointByName(name, model.humanoid)
+        lower[index] = joint.position_lower_limits()[0]
+        upper[index] = joint.position_upper_limits()[0]
+        if name in BASE_JOINTS[:2]:
+            lower[index] = q_current[index] - max_base_step_m
+            upper[index] = q_current[index] + max_base_step_m
+        if name == BASE_JOINTS[2]:
+            lower[index] = q_current[index] - np.pi / 2
+            upper[index] = q_current[index] + np.pi / 2
+    return lower, upper
+
+
+def motion_cost_weights(model: PlanningModel, free: list[str], config: ReachConfig) -> np.ndarray:
+    """Returns the diagonal of the cost on the change from the current posture: the moving
+    joints at ``joint_motion_weight``, a moving base at ``base_motion_weight``, the rest 0."""
+    weights = np.zeros(model.plant.num_positions())
+    weights[np.array([model.joint_index(name) for name in free])] = config.joint_motion_weight
+    for name in BASE_JOINTS:
+        if name in free:
+            weights[model.joint_index(name)] = config.base_motion_weight
+    return weights
+
+
+def _solve_ik(
+    model: PlanningModel,
+    arm: str,
+    R_WTool: RotationMatrix,
+    p_WTool: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray],
+    cost: tuple[np.ndarray, np.ndarray],
+    seed: np.ndarray,
+    config: ReachConfig,
+    avoid_shelf: bool,
+):
+    """Solves one IK program from ``seed``; ``cost`` is (weights, q_nominal). Returns the
+    MathematicalProgramResult and the decision variables."""
+    plant = model.plant
+    tool_frame = plant.GetFrameByName(TOOL_FRAMES[arm], model.humanoid)
+    tolerance = np.full(3, config.position_tolerance_m)
+    ik = InverseKinematics(plant, model.plant_context(), with_joint_limits=False)
+    q = ik.q()
+    prog = ik.get_mutable_prog()
+    prog.AddBoundingBoxConstraint(*bounds, q)
+    ik.AddPositionConstraint(
+        tool_frame, np.zeros(3), plant.world_frame(), p_WTool - tolerance, p_WTool + tolerance
+    )
+    ik.AddOrientationConstraint(
+        plant.world_frame(),
+        R_WTool,
+        tool_frame,
+        RotationMatrix(),
+        config.orientation_tolerance_rad,
+    )
+    if avoid_shelf:
+        ik.AddMinimumDistanceLowerBoundConstraint(
+            config.min_distance_to_shelf_m, config.influence_distance_m
+        )
+    weights, q_nominal = cost
+    prog.AddQuadraticErrorCost(np.diag(weights), q_nominal, q)
+    prog.SetInitialGuess(q, seed)
+    result = _SOLVER.Solve(prog, seed, None) if _SOLVER is not None else Solve(prog, seed)
+    return result, q
+
+
 def solve_tool_pose(
     model: PlanningModel,
     q_current: np.ndarray,
@@ -228,7 +305,8 @@ def solve_tool_pose(
         avoid_shelf: Keep ``min_distance_to_shelf_m`` from the shelf.
 
     Returns:
-        The posture.
+        The posture: of the feasible solutions (the first feasible seed per orientation), the
+        cheapest.
 
     Raises:
         ValueError: for an unknown arm or a wrong-sized ``q_current``.
@@ -238,74 +316,32 @@ def solve_tool_pose(
     config.validate()
     if arm not in ARM_JOINTS:
         raise ValueError(f"arm must be 'left' or 'right', got {arm!r}")
-    plant = model.plant
     q_current = np.asarray(q_current, dtype=float)
-    if q_current.shape != (plant.num_positions(),):
+    if q_current.shape != (model.plant.num_positions(),):
         raise ValueError(
-            f"q_current must have shape ({plant.num_positions()},), got {q_current.shape}"
+            f"q_current must have shape ({model.plant.num_positions()},), got {q_current.shape}"
         )
     free = _free_joints(arm, move_base)
     if base_yaw_free:
         free.append(BASE_JOINTS[2])
-    free_indices = np.array([model.joint_index(name) for name in free])
-    lower = np.array(q_current)
-    upper = np.array(q_current)
-    for name, index in zip(free, free_indices, strict=True):
-        joint = plant.GetJointByName(name, model.humanoid)
-        lower[index] = joint.position_lower_limits()[0]
-        upper[index] = joint.position_upper_limits()[0]
-        if name in BASE_JOINTS[:2]:
-            lower[index] = q_current[index] - config.max_base_step_m
-            upper[index] = q_current[index] + config.max_base_step_m
-        if name == BASE_JOINTS[2]:
-            lower[index] = q_current[index] - np.pi / 2
-            upper[index] = q_current[index] + np.pi / 2
-
-    weights = np.zeros(plant.num_positions())
-    weights[free_indices] = config.joint_motion_weight
-    for name in BASE_JOINTS:
-        if name in free:
-            weights[model.joint_index(name)] = config.base_motion_weight
-
+    lower, upper = free_joint_bounds(model, q_current, free, config.max_base_step_m)
+    cost = (motion_cost_weights(model, free, config), q_current)
     if q_seeds is None:
         q_seeds = [forward_arm_seed(model, q_current, arm), q_current]
     q_seeds = [np.clip(np.asarray(seed, dtype=float), lower, upper) for seed in q_seeds]
 
-    tool_frame = plant.GetFrameByName(TOOL_FRAMES[arm], model.humanoid)
     R_flip = RotationMatrix.MakeZRotation(np.pi)
-    orientations = [X_WToolDesired.rotation(), X_WToolDesired.rotation() @ R_flip]
     p_W = X_WToolDesired.translation()
-    tolerance = np.full(3, config.position_tolerance_m)
-
     best = None
     failures = []
-    for R_WTool in orientations:
+    for R_WTool in (X_WToolDesired.rotation(), X_WToolDesired.rotation() @ R_flip):
         for seed in q_seeds[: config.max_seeds]:
-            ik = InverseKinematics(plant, model.plant_context(), with_joint_limits=False)
-            q = ik.q()
-            prog = ik.get_mutable_prog()
-            prog.AddBoundingBoxConstraint(lower, upper, q)
-            ik.AddPositionConstraint(
-                tool_frame, np.zeros(3), plant.world_frame(), p_W - tolerance, p_W + tolerance
+            result, q = _solve_ik(
+                model, arm, R_WTool, p_W, (lower, upper), cost, seed, config, avoid_shelf
             )
-            ik.AddOrientationConstraint(
-                plant.world_frame(),
-                R_WTool,
-                tool_frame,
-                RotationMatrix(),
-                config.orientation_tolerance_rad,
-            )
-            if avoid_shelf:
-                ik.AddMinimumDistanceLowerBoundConstraint(
-                    config.min_distance_to_shelf_m, config.influence_distance_m
-                )
-            prog.AddQuadraticErrorCost(np.diag(weights), q_current, q)
-            prog.SetInitialGuess(q, seed)
-            result = _SOLVER.Solve(prog, seed, None) if _SOLVER is not None else Solve(prog, seed)
             if result.is_success():
-                cost = result.get_optimal_cost()
-                if best is None or cost < best[0]:
-                    best = (cost, result.GetSolution(q))
+                if best is None or result.get_optimal_cost() < best[0]:
+                    best = (result.get_optimal_cost(), result.GetSolution(q))
                 break
             failures.append(str(result.get_solution_result()))
     if best is None:
@@ -394,8 +430,6 @@ def plan_reach(
     config = config or ReachConfig()
     arm = grasp.arm
     q_start = _with_fingers(model, q_current, arm, grasp.finger_open_m)
-    R_WTool = grasp.X_WToolGrasp.rotation()
-    X_WPregrasp = RigidTransform(R_WTool, grasp.p_WToolPregrasp)
     aligned = aligned_arm_seed(
         model, q_start, arm, grasp.X_WToolGrasp.translation(), max_step_m=config.max_base_step_m
     )
@@ -403,13 +437,46 @@ def plan_reach(
         model,
         q_start,
         arm,
-        X_WPregrasp,
+        RigidTransform(grasp.X_WToolGrasp.rotation(), grasp.p_WToolPregrasp),
         config,
         q_seeds=[aligned, forward_arm_seed(model, q_start, arm), q_start],
         what="pre-grasp posture",
     )
-    # Into the bin on a straight line at the lifted height; the base stays where the pre-grasp
-    # put it only if it can: each waypoint may still step (deep targets).
+    q_approach = _approach_postures(model, q_pregrasp, grasp, aligned, config)
+    q_grasp = solve_tool_pose(
+        model,
+        q_approach[-1],
+        arm,
+        grasp.X_WToolGrasp,
+        config,
+        q_seeds=[q_approach[-1], aligned, forward_arm_seed(model, q_approach[-1], arm)],
+        what="grasp posture",
+    )
+    q_retract = q_pregrasp
+    return ReachPlan(
+        arm=arm,
+        grasp=grasp,
+        q_pregrasp=q_pregrasp,
+        q_approach=q_approach,
+        q_grasp=q_grasp,
+        q_lift=q_approach[-1],
+        q_retract=q_retract,
+        q_place=_place_posture(model, q_start, q_retract, grasp, p_WToolPlace, config),
+    )
+
+
+def _approach_postures(
+    model: PlanningModel,
+    q_pregrasp: np.ndarray,
+    grasp: GraspDecision,
+    aligned: np.ndarray,
+    config: ReachConfig,
+) -> list[np.ndarray]:
+    """The postures into the bin on a straight line at the lifted height, the last one above the
+    grasp. The base stays where the pre-grasp put it only if it can: each waypoint may still step
+    (deep targets)."""
+    arm = grasp.arm
+    R_WTool = grasp.X_WToolGrasp.rotation()
     q_approach = []
     q_previous = q_pregrasp
     num = config.num_approach_waypoints + 1
@@ -433,39 +500,31 @@ def plan_reach(
                 raise
             continue
         q_approach.append(q_previous)
-    q_grasp = solve_tool_pose(
-        model,
-        q_previous,
-        arm,
-        grasp.X_WToolGrasp,
-        config,
-        q_seeds=[q_previous, aligned, forward_arm_seed(model, q_previous, arm)],
-        what="grasp posture",
-    )
-    q_lift = q_approach[-1]
-    q_retract = q_pregrasp
-    # The place: back at the starting stance (the robot may turn toward the tote); no shelf near.
+    return q_approach
+
+
+def _place_posture(
+    model: PlanningModel,
+    q_start: np.ndarray,
+    q_retract: np.ndarray,
+    grasp: GraspDecision,
+    p_WToolPlace: np.ndarray,
+    config: ReachConfig,
+) -> np.ndarray:
+    """The place: back at the starting stance (the robot may turn toward the tote); no shelf
+    near."""
+    arm = grasp.arm
     q_home = np.array(q_start)
-    q_place = solve_tool_pose(
+    return solve_tool_pose(
         model,
         q_home,
         arm,
-        RigidTransform(R_WTool, np.asarray(p_WToolPlace, dtype=float)),
+        RigidTransform(grasp.X_WToolGrasp.rotation(), np.asarray(p_WToolPlace, dtype=float)),
         config,
         q_seeds=[forward_arm_seed(model, q_home, arm), q_retract, q_home],
         move_base=True,
         base_yaw_free=True,
         what="place posture",
-    )
-    return ReachPlan(
-        arm=arm,
-        grasp=grasp,
-        q_pregrasp=q_pregrasp,
-        q_approach=q_approach,
-        q_grasp=q_grasp,
-        q_lift=q_lift,
-        q_retract=q_retract,
-        q_place=q_place,
     )
 
 
@@ -482,6 +541,8 @@ __all__ = [
     "build_planning_model",
     "aligned_arm_seed",
     "forward_arm_seed",
+    "free_joint_bounds",
+    "motion_cost_weights",
     "plan_reach",
     "solve_tool_pose",
 ]

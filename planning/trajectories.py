@@ -7,12 +7,18 @@ ends. Each segment gets a duration from the joint velocity limits: a rest-to-res
 ``1.5 |dq_i| / (fraction v_max_i)``. Through several waypoints the spline's velocities can
 overshoot that estimate, so the whole trajectory is stretched in time until the sampled
 velocities respect the limits.
+
+A gripper's opening command is a :class:`GripperRamp`: linear from one opening to another.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
+
+from shelfpick.models.humanoid import GRIPPER_OPEN_M
 
 _REST_TO_REST_PEAK_FACTOR = 1.5
 _CHECK_SAMPLES_PER_SEGMENT = 40
@@ -104,6 +110,55 @@ def hold_trajectory(q: np.ndarray, start_time_s: float = 0.0) -> PiecewisePolyno
     """Returns a trajectory that stays at ``q`` forever (a zero-order hold)."""
     q = np.asarray(q, dtype=float).reshape(-1, 1)
     return PiecewisePolynomial(q)
+
+
+def sample_trajectory(
+    trajectory: PiecewisePolynomial, t: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Returns the posture and velocity at ``t``: held at the ends outside the trajectory's time
+    span (velocity zero there, and for a trajectory of zero duration)."""
+    t_clamped = min(max(t, trajectory.start_time()), trajectory.end_time())
+    q = trajectory.value(t_clamped)[:, 0].copy()
+    if trajectory.start_time() <= t <= trajectory.end_time() and (
+        trajectory.end_time() > trajectory.start_time()
+    ):
+        v = trajectory.EvalDerivative(t_clamped, 1)[:, 0].copy()
+    else:
+        v = np.zeros_like(q)
+    return q, v
+
+
+@dataclasses.dataclass(frozen=True)
+class GripperRamp:
+    """A per-finger opening command moving linearly from ``from_m`` to ``to_m``.
+
+    Attributes:
+        from_m: The opening at ``start_s``.
+        to_m: The opening from ``start_s + duration_s`` on.
+        start_s: When the ramp begins.
+        duration_s: How long it takes; 0 holds ``to_m``.
+    """
+
+    from_m: float = GRIPPER_OPEN_M
+    to_m: float = GRIPPER_OPEN_M
+    start_s: float = 0.0
+    duration_s: float = 0.0
+
+    def value(self, t: float) -> float:
+        """Returns the command at ``t``."""
+        if self.duration_s <= 0:
+            return self.to_m
+        s = np.clip((t - self.start_s) / self.duration_s, 0.0, 1.0)
+        return float((1 - s) * self.from_m + s * self.to_m)
+
+    def toward(self, t: float, target_m: float, duration_s: float) -> GripperRamp:
+        """Returns the ramp from this one's value at ``t`` to ``target_m`` over ``duration_s``."""
+        return GripperRamp(self.value(t), float(target_m), t, float(duration_s))
+
+    @staticmethod
+    def hold(opening_m: float) -> GripperRamp:
+        """Returns a command that stays at ``opening_m``."""
+        return GripperRamp(opening_m, opening_m, 0.0, 0.0)
 
 
 def _peak_speed_ratio(trajectory: PiecewisePolynomial, limits: np.ndarray, num_segments) -> float:

@@ -17,13 +17,10 @@ import time
 
 import numpy as np
 from drake import lcmt_drake_signal
+from pydrake.lcm import DrakeLcm
 
-from shelfpick.systems.camera_source import (
-    DEFAULT_IMAGE_CHANNEL,
-    DEFAULT_STATE_CHANNEL,
-    DEFAULT_VELOCITY_CHANNEL,
-    encode_image_array,
-)
+from shelfpick.systems.camera_source import CameraSourceConfig
+from shelfpick.systems.lcm_image_codec import encode_image_array
 
 
 def make_frame(width: int, height: int, index: int) -> tuple[np.ndarray, np.ndarray]:
@@ -51,18 +48,33 @@ def joint_state(utime: int) -> tuple[lcmt_drake_signal, lcmt_drake_signal]:
     return messages[0], messages[1]
 
 
-def publish(lcm, frames: int, rate_hz: float, width: int, height: int, sleep: bool = True) -> int:
-    """Publishes ``frames`` captures into ``lcm``; returns the number of messages published."""
+def publish(lcm, frames: int, rate_hz: float, width: int, height: int, sleep: bool = True,
+            config: CameraSourceConfig | None = None) -> int:
+    """Publishes ``frames`` captures into ``lcm``.
+
+    Args:
+        lcm: The ``DrakeLcm`` to publish into.
+        frames: How many captures.
+        rate_hz: Captures per second (the time stamps' spacing, and the pace with ``sleep``).
+        width: The images' width.
+        height: Their height.
+        sleep: Wait ``1 / rate_hz`` after each capture, as a live driver does.
+        config: The channels (a camera source's; the defaults when None).
+
+    Returns:
+        The number of messages published.
+    """
+    config = config if config is not None else CameraSourceConfig()
     published = 0
     start_us = int(time.time() * 1e6)
     for index in range(frames):
         utime = start_us + int(index * 1e6 / rate_hz)
         rgba, depth_m = make_frame(width, height, index)
         images = encode_image_array(rgba, depth_m, utime, depth_16u_mm=True)
-        lcm.Publish(DEFAULT_IMAGE_CHANNEL, images.encode())
+        lcm.Publish(config.image_channel, images.encode())
         state, velocity = joint_state(utime)
-        lcm.Publish(DEFAULT_STATE_CHANNEL, state.encode())
-        lcm.Publish(DEFAULT_VELOCITY_CHANNEL, velocity.encode())
+        lcm.Publish(config.state_channel, state.encode())
+        lcm.Publish(config.velocity_channel, velocity.encode())
         published += 3
         if sleep:
             time.sleep(1.0 / rate_hz)
@@ -77,8 +89,6 @@ def main(argv=None) -> int:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     args = parser.parse_args(argv)
-    from pydrake.lcm import DrakeLcm
-
     count = publish(DrakeLcm(args.url), args.frames, args.rate, args.width, args.height)
     print(f"published {count} messages on {args.url}")
     return 0

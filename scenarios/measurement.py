@@ -28,9 +28,12 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from shelfpick.models.items import item_half_extents_m, item_primitives
+from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.perception import metrics3d
 from shelfpick.perception.camera_model import depth_image_to_points_W, points_in_box_mask
+from shelfpick.perception.label_map import VoxelGrid
+from shelfpick.systems.picking_controller import PickMode
 
 REST_SPEED_M_PER_S = 0.05
 REST_DISPLACEMENT_M = 0.005
@@ -110,9 +113,8 @@ def points_inside_item(item_name: str, X_WItem: RigidTransform, points_W: np.nda
     return inside
 
 
-def target_truth(station, plant_context, instance_name: str | None = None) -> TargetTruth:
-    """Reads the target's (or another item's) true pose from the plant."""
-    instance_name = instance_name or station.target_instance_name
+def target_truth(station, plant_context, instance_name: str) -> TargetTruth:
+    """Reads an item's (the target's) true pose from the plant."""
     item_name = station.item_names[instance_name]
     X_WItem = station.plant.EvalBodyPoseInWorld(plant_context, station.item_body(instance_name))
     return TargetTruth(
@@ -201,19 +203,21 @@ class PickOutcome:
     p_WTarget: list[float]
 
 
-def pick_outcome(station, plant_context, p_WTarget_before=None) -> PickOutcome:
+def pick_outcome(
+    station, plant_context, target: str, place: OrderedPlace, p_WTarget_before=None
+) -> PickOutcome:
     """Judges the pick from the plant (measurement only).
 
     Args:
         station: The station.
         plant_context: Its plant's context.
+        target: The target's instance name.
+        place: The ordered place (the tote).
         p_WTarget_before: The target's position a moment (e.g. 0.5 s) earlier; when given, a
             target that moved less than ``REST_DISPLACEMENT_M`` since counts as at rest even if
             it spins in place (a point-contact artifact of round items standing on a floor).
     """
-    place = station.scenario.ordered_place
     plant = station.plant
-    target = station.target_instance_name
     body = station.item_body(target)
     p_WTarget = plant.EvalBodyPoseInWorld(plant_context, body).translation()
     speed = float(
@@ -243,4 +247,194 @@ def pick_outcome(station, plant_context, p_WTarget_before=None) -> PickOutcome:
         target_at_rest=at_rest,
         items_left_shelf=left,
         p_WTarget=p_WTarget.tolist(),
+    )
+
+
+# ---- the measurer of a pick run ------------------------------------------------------------------
+
+# After the controller ends, measurement waits (ground truth) for the released item to come to
+# rest: at least MIN, at most MAX seconds; rest is judged over REST_WINDOW_S.
+MIN_SETTLE_AFTER_DONE_S = 1.0
+MAX_SETTLE_AFTER_DONE_S = 5.0
+REST_WINDOW_S = 0.5
+# A failed pick is measured this long after the controller gave up.
+AFTER_FAILURE_S = 0.5
+VIEW_KEYS = ("t", "camera_speed", "fused", "box_iou", "volume_iou", "centroid_error_m")
+NAN_MEASURES = SegmentMeasures(float("nan"), float("nan"), float("nan"))
+
+
+class PickMeasurer:
+    """Measures a pick as it runs, fed the root context after every simulation step.
+
+    At every fused frame of the look-around it scores the target segment (box IU, volume IU,
+    centroid error); at the start of every view's capture it also scores the paper's
+    single-view baseline from that frame; when the controller plans the reach it keeps the map
+    and its measures (``final``); after the controller ends it waits for the target to come to
+    rest. Everything it reads of the truth it reads here, never in the pipeline.
+
+    Args:
+        systems: The pick diagram's handles (``scenarios.pipeline.PickSystems``).
+        target: The target's instance name in the station.
+        place: The ordered place.
+        clip_box_W: The target bin's true inner box (the baseline's clip box).
+    """
+
+    def __init__(self, systems, target: str, place: OrderedPlace, clip_box_W):
+        self._systems = systems
+        self._target = target
+        self._place = place
+        self._clip_box_W = clip_box_W
+        self.views: list[dict] = []
+        self.samples: list[dict] = []
+        self.final: dict | None = None
+        self.final_map = None
+        self.first_view_images: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.mode_times: dict[str, float] = {}
+        self._current = NAN_MEASURES
+        self._last_revision = 0.0
+        self._revision_at_view_start = 0.0
+        self._last_view = -1
+        self._was_capturing = False
+        self._done_since: float | None = None
+        self._target_positions: list[tuple[float, np.ndarray]] = []
+
+    def observe(self, context) -> bool:
+        """Measures the state in ``context`` (the root context); returns True when the run is
+        over (the controller ended and the target came to rest, or the failure was recorded)."""
+        systems, t = self._systems, context.get_time()
+        mode = systems.controller.memory(self._ctx(systems.controller, context)).mode
+        self.mode_times.setdefault(mode.name, t)
+        revision = float(self._eval(systems.perception.fusion, "map_revision", context)[0])
+        fused_now = revision > self._last_revision
+        V_WC = self._eval_port(systems.source.ports.V_WC, context)
+        camera_speed = float(np.linalg.norm(V_WC[3:]))
+        if fused_now and mode == PickMode.LOOK_AROUND:
+            self._current = self._measure_map(context)
+        self.samples.append(
+            {"t": t, "camera_speed": camera_speed, "fused": fused_now, **self._current.as_dict()}
+        )
+        self._last_revision = revision
+        self._observe_view(context, t, camera_speed, revision)
+        if self.final is None and mode.value >= PickMode.PLAN_REACH.value:
+            self.final = self._measure_map(context).as_dict()
+            self.final_map = self._eval(systems.perception.fusion, "map", context)
+        if mode not in (PickMode.DONE, PickMode.FAILED):
+            return False
+        self._done_since = t if self._done_since is None else self._done_since
+        if mode == PickMode.FAILED and t >= self._done_since + AFTER_FAILURE_S:
+            return True
+        self._target_positions.append((t, self._truth(context).p_WCenter))
+        at_rest = self.outcome(context).target_at_rest
+        return t >= self._done_since + MAX_SETTLE_AFTER_DONE_S or (
+            at_rest and t >= self._done_since + MIN_SETTLE_AFTER_DONE_S
+        )
+
+    def outcome(self, context) -> PickOutcome:
+        """The pick's outcome from the plant now (rest judged over the last REST_WINDOW_S)."""
+        t = context.get_time()
+        before = [p for t_p, p in self._target_positions if t_p <= t - REST_WINDOW_S]
+        station = self._systems.station
+        return pick_outcome(
+            station, station.plant_context(context), self._target, self._place,
+            before[-1] if before else None,
+        )
+
+    def best_baseline(self) -> dict:
+        """The single view whose baseline box IU was best (ground truth picks it: labelled so
+        in the README)."""
+        best = None
+        for view in self.views:
+            box = view["baseline"]["box_iou"]
+            if box is not None and (best is None or box > best["box_iou"]):
+                best = {**view["baseline"], "view": view["view"]}
+        return best or {"box_iou": None, "volume_iou": None, "centroid_error_m": None, "view": None}
+
+    def _observe_view(self, context, t: float, camera_speed: float, revision: float) -> None:
+        controller = self._systems.controller
+        view = int(self._eval(controller, "view_index", context)[0])
+        if view != self._last_view and view >= 0:
+            self._revision_at_view_start = revision
+            self._last_view = view
+        capturing = self._eval(controller, "capturing", context)[0] == 1.0
+        if capturing and not self._was_capturing:
+            if self.first_view_images is None:
+                self.first_view_images = head_camera_images(self._systems.station, context)
+            truth = self._truth(context)
+            self.views.append(
+                {
+                    "view": view,
+                    "t": t,
+                    "camera_speed": camera_speed,
+                    "fused": revision > self._revision_at_view_start,
+                    **self._measure_map(context).as_dict(),
+                    "baseline": self._single_view_baseline(context, truth).as_dict(),
+                }
+            )
+        self._was_capturing = capturing
+
+    def _truth(self, context) -> TargetTruth:
+        station = self._systems.station
+        return target_truth(station, station.plant_context(context), self._target)
+
+    def _measure_map(self, context) -> SegmentMeasures:
+        perception = self._systems.perception
+        mask = self._eval(perception.target_segment, "target_mask", context)
+        label_map = self._eval(perception.fusion, "map", context)
+        if mask is None or label_map is None:
+            return NAN_MEASURES
+        centroid = self._eval(perception.target_segment, "centroid_W", context)
+        return measure_segment(label_map.grid, mask, centroid, self._truth(context))
+
+    def _single_view_baseline(self, context, truth: TargetTruth) -> SegmentMeasures:
+        """The usual method on the current frame: the target's pixels in 3D, voxelized on the
+        map's grid (the true bin's grid before the first fused frame)."""
+        systems = self._systems
+        # The usual method sees the same (possibly faulty) sensor as the map.
+        sensor = systems.sensor_faults
+        if sensor is not None:
+            depth = self._eval(sensor, "depth_image", context).data
+            X_WC = self._eval(sensor, "X_WC", context)
+        else:
+            depth = self._eval_port(systems.source.ports.depth_image, context).data
+            X_WC = self._eval_port(systems.source.ports.X_WC, context)
+        perception = systems.perception
+        probabilities = self._eval(perception.segmenter, "probabilities", context)
+        label_map = self._eval(perception.fusion, "map", context)
+        box = self._clip_box_W
+        grid = label_map.grid if label_map is not None else VoxelGrid(
+            box.X_ShelfBin.GetAsMatrix4(), box.size_m, perception.fusion.map_config.voxel_size_m
+        )
+        points_W = single_view_points_W(
+            np.squeeze(depth), probabilities, perception.fusion.intrinsics, X_WC,
+            perception.target_segment.target_label, box,
+        )
+        return measure_single_view(grid, points_W, truth)
+
+    @staticmethod
+    def _ctx(system, context):
+        return system.GetMyContextFromRoot(context)
+
+    def _eval(self, system, port_name: str, context):
+        return read_port(system, port_name, context)
+
+    def _eval_port(self, port, context):
+        return port.Eval(self._ctx(port.get_system(), context))
+
+
+def read_port(system, port_name: str, root_context):
+    """Evaluates ``system``'s output port ``port_name`` in the diagram's ``root_context``."""
+    return system.GetOutputPort(port_name).Eval(system.GetMyContextFromRoot(root_context))
+
+
+def head_camera_images(station, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The head camera's color (RGB), catalog labels and depth now (for ``views.png``)."""
+    station_context = station.diagram.GetMyContextFromRoot(context)
+
+    def image(name):
+        return np.array(station.diagram.GetOutputPort(name).Eval(station_context).data, copy=True)
+
+    return (
+        image("color_image")[:, :, :3],
+        image("catalog_label_image")[:, :, 0],
+        image("depth_image")[:, :, 0],
     )

@@ -68,6 +68,9 @@ map:
   p_max: 0.97
   p_miss: 0.4
   carve_free_space: true
+
+# The target's segment: its occupied shell and the solid under it (what the reach aims at).
+target_segment:
   solid_completion: true
 
 # The paper's 12 views: legs lowered 150/100/50/0 mm, 3 head pitches 15 deg apart about the pitch
@@ -82,7 +85,6 @@ gating:
   max_speed_m_per_s: 0.01
   max_angular_speed_rad_per_s: 0.02
   dwell_s: 0.3
-  rgb_depth_offset_s: 0.033
 
 visualization:
   meshcat: true

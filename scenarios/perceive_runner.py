@@ -1,37 +1,43 @@
 """``shelfpick perceive``: shelf localization, segmentation and map fusion from an LCM log.
 
-The diagram (:func:`build_perceive_diagram`) is the pick's perception with the ``lcm`` camera
-source instead of the simulated sensor, and no robot to drive::
+The diagram (:func:`shelfpick.scenarios.pipeline.build_perceive_diagram`) is the pick's
+perception behind the ``lcm`` camera source instead of the simulated sensor, and no robot to
+drive::
 
     LcmInterfaceSystem (memq://) <- LcmLogPlayer (the log, by utime)
-    lcm source (systems.camera_source.add_lcm_camera_source: image and joint-state subscribers,
-        LcmImageArrayDecoder, HumanoidCameraKinematics)
+    lcm camera source (systems.camera_source.add_camera_source: image and joint-state
+        subscribers, the image decoder, the camera kinematics)
       └─► perception (systems.perception_diagram.add_perception, the same config as the pick:
-          scenarios.pick_runner.perception_config_for) ─► TargetSegment (the pick's)
+          scenarios.pipeline.perception_config_for), with the pick's target segment
 
 The log's messages are published as simulated time reaches their ``utime`` and the simulator
 advances one camera tick at a time, so the perception sees at every tick exactly the messages of
 that tick: a log recorded by ``shelfpick run --record-lcm`` gives the run's map voxel for voxel
-(``tests/test_lcm_camera.py``).
+(``tests/test_lcm_replay.py``).
 
 Writes ``map.npz`` (the fused map), ``result.json`` (``centroid_W`` of the target segment the pick
-would reach to, ``map_centroid_W`` of the target's occupied voxels, ``fusion_stats`` with the
-rejected messages counted as ``frames_skipped.bad_message`` and itemized in
-``camera_messages``, the shelf estimate, timings) and ``meshcat.html`` (the map) to ``--out``.
+would reach to, ``fusion_stats`` with the rejected messages counted as
+``frames_skipped.bad_message`` and itemized in ``camera_messages``, the shelf estimate, timings)
+and ``meshcat.html`` (the map) to ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import Simulator
 
-from shelfpick.scenarios.schema import Scenario
+from shelfpick.progress import Progress
+from shelfpick.scenarios.measurement import read_port
+from shelfpick.scenarios.outputs import OutputWriter
+from shelfpick.scenarios.pipeline import PerceiveSystems, build_perceive_diagram, make_meshcat
+from shelfpick.scenarios.schema import Scenario, default_scenario_path, load_scenario
+from shelfpick.systems.lcm_log import LcmLogPlayer
 
 
 def add_perceive_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,8 +68,6 @@ def add_perceive_arguments(parser: argparse.ArgumentParser) -> None:
 
 def perceive_command(args: argparse.Namespace) -> int:
     """Handles ``shelfpick perceive``; returns 0 when the target was found in the map."""
-    from shelfpick.scenarios.schema import default_scenario_path, load_scenario
-
     scenario_path = args.scenario if args.scenario is not None else default_scenario_path()
     scenario = load_scenario(scenario_path)
     log_file = args.lcm_log
@@ -91,94 +95,8 @@ def perceive_command(args: argparse.Namespace) -> int:
     return 0 if centroid is not None else 1
 
 
-@dataclasses.dataclass
-class PerceiveSystems:
-    """The perceive diagram and handles into it."""
-
-    diagram: object
-    lcm: object
-    camera: object  # systems.camera_source.LcmCameraSystems
-    perception: object  # systems.perception_diagram.PerceptionPorts
-    target_segment: object
-    target_label: int
-    period_s: float
-    channels: object  # systems.camera_source.LcmChannels
-
-
-def camera_intrinsics_for(scenario: Scenario):
-    """The images' intrinsics from the scenario's ``camera`` block (with the renderer's
-    half-pixel shift when ``camera_source.rendered_images``), as the pick computes them."""
-    from shelfpick.perception.camera_model import CameraIntrinsics
-    from shelfpick.perception.checkerboard_localization import rendered_image_intrinsics
-
-    color_camera, _ = scenario.camera.MakeCameras()
-    intrinsics = CameraIntrinsics.from_camera_info(color_camera.core().intrinsics())
-    if scenario.camera_source.rendered_images:
-        intrinsics = rendered_image_intrinsics(intrinsics)
-    return intrinsics
-
-
-def build_perceive_diagram(
-    scenario: Scenario,
-    lcm,
-    meshcat=None,
-    checkpoint: Path | None = None,
-    predictor=None,
-) -> PerceiveSystems:
-    """Builds the lcm camera source, the pick's perception and the target segment.
-
-    Args:
-        scenario: The scenario (camera, target, map, gating, ``camera_source`` channels).
-        lcm: The ``DrakeLcm`` the source subscribes to (``memq://`` for a replay).
-        meshcat: When given, the MapVisualizer draws the map into it.
-        checkpoint: The FCN checkpoint (None: the shipped one).
-        predictor: Injected into the FcnSegmenter instead of loading a checkpoint (tests).
-    """
-    from pydrake.systems.framework import DiagramBuilder
-
-    from shelfpick.models.catalog import item_by_name
-    from shelfpick.scenarios.pick_runner import (
-        _target_segment_system,
-        perception_config_for,
-        resolve_segmenter,
-    )
-    from shelfpick.systems.camera_source import LcmChannels, add_lcm_camera_source
-    from shelfpick.systems.perception_diagram import add_perception
-
-    if predictor is None:
-        resolve_segmenter("fcn", checkpoint)
-    spec = scenario.camera_source
-    stance = scenario.robot
-    builder = DiagramBuilder()
-    source, camera = add_lcm_camera_source(
-        builder, lcm, scenario.camera.width, scenario.camera.height,
-        channels=LcmChannels.from_spec(spec),
-        stance_base_xy_yaw=(stance.base_x_m, stance.base_y_m, math.radians(stance.base_yaw_deg)),
-        X_CameraSensor=scenario.camera.X_PB.GetDeterministicValue(),
-    )
-    config = perception_config_for(
-        scenario, "fcn", checkpoint, camera_timing=spec.sensor_timing_model
-    )
-    perception = add_perception(
-        builder, source, camera_intrinsics_for(scenario), config, meshcat=meshcat,
-        predictor=predictor,
-    )
-    target_label = item_by_name(scenario.target.item).label
-    target_segment = builder.AddNamedSystem(
-        "target_segment", _target_segment_system(target_label, scenario.map.solid_completion)
-    )
-    builder.Connect(perception.map, target_segment.GetInputPort("map"))
-    diagram = builder.Build()
-    diagram.set_name("shelfpick_perceive")
-    return PerceiveSystems(
-        diagram=diagram, lcm=lcm, camera=camera, perception=perception,
-        target_segment=target_segment, target_label=target_label,
-        period_s=1.0 / scenario.camera.fps, channels=LcmChannels.from_spec(spec),
-    )
-
-
-def replay_log(systems: PerceiveSystems, log_file: Path, until_s: float | None = None,
-               show_progress: bool = False) -> dict:
+def replay_log(systems: PerceiveSystems, log_file: Path, period_s: float,
+               until_s: float | None = None, show_progress: bool = False) -> dict:
     """Replays ``log_file`` through the diagram one camera tick at a time.
 
     Returns:
@@ -188,24 +106,20 @@ def replay_log(systems: PerceiveSystems, log_file: Path, until_s: float | None =
     Raises:
         FileNotFoundError, ValueError: a missing, corrupt or empty log (naming it).
     """
-    from pydrake.systems.analysis import Simulator
-
-    from shelfpick.systems.camera_source import LcmLogPlayer
-
-    player = LcmLogPlayer(log_file, systems.lcm, systems.channels)
+    player = LcmLogPlayer(log_file, systems.source.lcm, systems.camera_source)
     if player.done:
         raise ValueError(
             f"LCM log {str(log_file)!r} holds no message on the channels "
             f"{', '.join(player.counts)}"
         )
-    period = systems.period_s
+    period = period_s
     simulator = Simulator(systems.diagram)
     context = simulator.get_mutable_context()
     # Ticks are k * period as in every periodic event; start one tick before the first message
     # so the subscribers hold it when its tick's updates run.
     k = math.ceil(player.first_time_s / period - 1e-9)
     context.SetTime(k * period - period)
-    progress = _progress(show_progress, player.last_time_s)
+    progress = Progress(max(player.last_time_s, 0.0), "perceive", "sim s", enabled=show_progress)
     last_tick_s = player.last_time_s + period
     while True:
         t = k * period
@@ -213,7 +127,7 @@ def replay_log(systems: PerceiveSystems, log_file: Path, until_s: float | None =
             break
         player.publish_through(t)
         simulator.AdvanceTo(t)
-        progress(t)
+        progress.set(max(t, 0.0))
         if player.done and t >= last_tick_s - 1e-9:
             break
         k += 1
@@ -221,7 +135,7 @@ def replay_log(systems: PerceiveSystems, log_file: Path, until_s: float | None =
         # As a run that stops at until_s: the updates of the ticks before it are applied.
         player.publish_through(until_s)
         simulator.AdvanceTo(until_s)
-    progress(None)
+    progress.close()
     return {
         "simulator": simulator,
         "context": context,
@@ -235,10 +149,8 @@ def replay_log(systems: PerceiveSystems, log_file: Path, until_s: float | None =
 def fusion_stats_dict(systems: PerceiveSystems, context) -> dict:
     """The fusion's statistics with the rejected camera messages counted as skipped frames
     (``frames_skipped.bad_message``) and itemized (``camera_messages``)."""
-    fusion = systems.perception.fusion
-    stats = fusion.GetOutputPort("fusion_stats").Eval(fusion.GetMyContextFromRoot(context))
-    decoder = systems.camera.decoder
-    messages = decoder.GetOutputPort("message_stats").Eval(decoder.GetMyContextFromRoot(context))
+    stats = read_port(systems.perception.fusion, "fusion_stats", context)
+    messages = read_port(systems.source.decoder, "message_stats", context)
     skipped = dict(stats.frames_skipped)
     skipped["bad_message"] = messages.total_rejected
     result = {
@@ -248,11 +160,9 @@ def fusion_stats_dict(systems: PerceiveSystems, context) -> dict:
         "last_error": stats.last_error,
         "camera_messages": messages.as_dict(),
     }
-    receiver = systems.camera.state_receiver
+    receiver = systems.source.state_receiver
     if receiver is not None:
-        robot = receiver.GetOutputPort("robot_state_stats").Eval(
-            receiver.GetMyContextFromRoot(context)
-        )
+        robot = read_port(receiver, "robot_state_stats", context)
         result["robot_state"] = {
             "unknown_joints": list(robot.unknown_joints), "last_error": robot.last_error
         }
@@ -274,60 +184,42 @@ def run_perceive(
     Returns:
         The ``result.json`` content.
     """
-    from pydrake.lcm import DrakeLcm
-
     wall_start = time.perf_counter()
     log_file = Path(log_file)
     if not log_file.is_file():
         raise FileNotFoundError(f"LCM log {str(log_file)!r} does not exist")
-    output_dir = Path(output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    meshcat = None
-    if use_meshcat and scenario.visualization.meshcat:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+    writer = OutputWriter(output_dir)
+    meshcat = make_meshcat(scenario) if use_meshcat and scenario.visualization.meshcat else None
     # An in-process bus: the replay never leaves the process (no multicast).
     systems = build_perceive_diagram(scenario, DrakeLcm("memq://"), meshcat, checkpoint,
                                      predictor)
     timings = {"build_s": time.perf_counter() - wall_start}
     tick = time.perf_counter()
-    replay = replay_log(systems, log_file, until_s, show_progress)
+    replay = replay_log(systems, log_file, scenario.camera_period_s, until_s, show_progress)
     timings["replay_s"] = time.perf_counter() - tick
     context = replay["context"]
-    fusion = systems.perception.fusion
-    fusion_context = fusion.GetMyContextFromRoot(context)
-    label_map = fusion.GetOutputPort("map").Eval(fusion_context)
-    segment_context = systems.target_segment.GetMyContextFromRoot(context)
-    centroid = systems.target_segment.GetOutputPort("centroid_W").Eval(segment_context)
-    points = systems.target_segment.GetOutputPort("target_points_W").Eval(segment_context)
-    map_centroid = fusion.GetOutputPort("centroid_W").Eval(fusion_context)
-    localizer = systems.perception.localizer
-    localizer_context = localizer.GetMyContextFromRoot(context)
-    status = localizer.GetOutputPort("status").Eval(localizer_context)
-    X_WShelf = localizer.GetOutputPort("X_WShelf").Eval(localizer_context)
-
-    files = []
+    perception = systems.perception
+    label_map = read_port(perception.fusion, "map", context)
+    segment = perception.target_segment.segment(
+        perception.target_segment.GetMyContextFromRoot(context)
+    )
+    status = read_port(perception.localizer, "status", context)
+    X_WShelf = read_port(perception.localizer, "X_WShelf", context)
     if label_map is not None:
-        label_map.save(output_dir / "map.npz")
-        files.append("map.npz")
+        writer.save("map.npz", label_map.save)
     if meshcat is not None:
         # Let the visualizer draw the final map, then save the scene.
-        systems.perception.visualizer.ForcedPublish(
-            systems.perception.visualizer.GetMyContextFromRoot(context)
-        )
-        (output_dir / "meshcat.html").write_text(meshcat.StaticHtml())
-        files.append("meshcat.html")
+        perception.visualizer.ForcedPublish(perception.visualizer.GetMyContextFromRoot(context))
+        writer.save("meshcat.html", lambda path: path.write_text(meshcat.StaticHtml()))
     timings["total_wall_s"] = time.perf_counter() - wall_start
+    centroid = segment.centroid_W
     result = {
         "scenario": scenario.name,
         "log_file": str(log_file),
         "target": scenario.target.item,
         "bin": scenario.target.bin,
         "centroid_W": None if not np.all(np.isfinite(centroid)) else centroid.tolist(),
-        "map_centroid_W": None if not np.all(np.isfinite(map_centroid))
-        else map_centroid.tolist(),
-        "target_voxels": int(len(points)),
+        "target_voxels": int(len(segment.points_W)),
         "fusion_stats": fusion_stats_dict(systems, context),
         "shelf": {
             "source": status.source,
@@ -342,24 +234,9 @@ def run_perceive(
             "sim_time_s": context.get_time(),
         },
         "timings": {key: round(value, 3) for key, value in timings.items()},
-        "files": [*files, "result.json"],
+        "files": [*writer.files, "result.json"],
     }
-    (output_dir / "result.json").write_text(json.dumps(result, indent=2))
+    if writer.errors:
+        result["output_errors"] = writer.errors
+    writer.write_json("result.json", result)
     return result
-
-
-def _progress(show: bool, total_s: float):
-    if not show:
-        return lambda t: None
-    from tqdm import tqdm
-
-    bar = tqdm(total=round(max(total_s, 0.0), 1), unit="sim s", leave=False, desc="perceive")
-
-    def update(t):
-        if t is None:
-            bar.close()
-        else:
-            bar.n = round(max(t, 0.0), 2)
-            bar.refresh()
-
-    return update

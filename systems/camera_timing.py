@@ -14,18 +14,18 @@ driver reporting one time stamp per frame gives. ``depth_X_WC`` (the pose at the
 is there for measurement code only. The outputs depend only on the state, so the renderer runs
 once per camera tick, not whenever someone evaluates a port.
 
-:class:`CameraVelocity` computes ``V_WC``, the camera frame's spatial velocity in world, from the
-plant's body poses and velocities (the head body's, shifted to the camera origin).
+The camera's velocity, which gates the map updates, is
+:class:`~shelfpick.systems.camera_kinematics.CameraKinematics`'s.
 """
 
-from __future__ import annotations
+# No ``from __future__ import annotations``: yaml_load_typed reads CameraTimingConfig's
+# annotations at run time.
 
 import dataclasses
 
 import numpy as np
 from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
@@ -45,18 +45,17 @@ class CameraTimingConfig:
     lag_frames: int = 1
     lagging_stream: str = "depth"
 
-    def validate(self) -> None:
-        """Raises ValueError naming the first bad field and value."""
+    def validate(self, prefix: str = "CameraTimingConfig") -> None:
+        """Raises ValueError naming the first bad field (``{prefix}.field``) and value."""
         if not (np.isfinite(self.period_s) and self.period_s > 0):
-            raise ValueError(f"CameraTimingConfig.period_s must be > 0, got {self.period_s}")
+            raise ValueError(f"{prefix}.period_s must be > 0, got {self.period_s!r}")
         if int(self.lag_frames) != self.lag_frames or not 0 <= self.lag_frames <= 30:
             raise ValueError(
-                f"CameraTimingConfig.lag_frames must be an integer in [0, 30], got "
-                f"{self.lag_frames}"
+                f"{prefix}.lag_frames must be an integer in [0, 30], got {self.lag_frames!r}"
             )
         if self.lagging_stream not in ("depth", "color"):
             raise ValueError(
-                f"CameraTimingConfig.lagging_stream must be 'depth' or 'color', got "
+                f"{prefix}.lagging_stream must be 'depth' or 'color', got "
                 f"{self.lagging_stream!r}"
             )
 
@@ -179,76 +178,22 @@ class RgbdTimingModel(LeafSystem):
         sample = _Sample(
             time_s=context.get_time(),
             # Copies: the sensor's cached images are overwritten by the next render.
-            color=_copy_image(self._color_in.Eval(context)),
-            depth=_copy_image(self._depth_in.Eval(context)),
+            color=copy_image(self._color_in.Eval(context)),
+            depth=copy_image(self._depth_in.Eval(context)),
             X_WC=RigidTransform(self._X_WC_in.Eval(context)),
-            label=None if self._label_in is None else _copy_image(self._label_in.Eval(context)),
+            label=None if self._label_in is None else copy_image(self._label_in.Eval(context)),
         )
         history = (*self._history(context), sample)[-(self._config.lag_frames + 1):]
         state.get_mutable_abstract_state(self._history_index).set_value(history)
 
 
-def _copy_image(image):
+def copy_image(image):
+    """A deep copy of a Drake image (a sensor's cached output is overwritten by its next
+    render; an empty image stays empty)."""
     copy = type(image)(image.width(), image.height())
     if image.width() and image.height():
         copy.mutable_data[:] = image.data
     return copy
 
 
-class CameraVelocity(LeafSystem):
-    """``V_WC``: the spatial velocity of a frame fixed in a body, measured and expressed in world.
-
-    Ports: inputs ``body_poses`` and ``body_spatial_velocities`` (connect the plant's
-    ``get_body_poses_output_port()`` and ``get_body_spatial_velocities_output_port()``); output
-    ``V_WC``, a 6-vector ``[w_WC (rad/s); v_WC (m/s)]`` (Drake's SpatialVelocity order).
-
-    Args:
-        plant: The finalized plant.
-        frame: The camera frame (e.g. the humanoid's ``head_camera_optical``).
-    """
-
-    def __init__(self, plant: MultibodyPlant, frame):
-        super().__init__()
-        self._body_index = int(frame.body().index())
-        self._p_BC_B = frame.GetFixedPoseInBodyFrame().translation().copy()
-        self._poses_port = self.DeclareAbstractInputPort(
-            "body_poses", plant.get_body_poses_output_port().Allocate()
-        )
-        self._velocities_port = self.DeclareAbstractInputPort(
-            "body_spatial_velocities", plant.get_body_spatial_velocities_output_port().Allocate()
-        )
-        self.DeclareVectorOutputPort("V_WC", 6, self._calc_V_WC)
-
-    def _calc_V_WC(self, context: Context, output: BasicVector) -> None:
-        X_WB = self._poses_port.Eval(context)[self._body_index]
-        V_WB = self._velocities_port.Eval(context)[self._body_index]
-        p_BC_W = X_WB.rotation() @ self._p_BC_B
-        output.SetFromVector(V_WB.Shift(p_BC_W).get_coeffs())
-
-
-class CameraVelocityFromState(LeafSystem):
-    """``V_WC`` from a plant state vector ``[q; v]`` (for kinematic sources without dynamics).
-
-    Ports: input ``plant_state`` (the whole plant's ``[q; v]``, e.g. the plant's
-    ``get_state_output_port()`` or a trajectory source); output ``V_WC`` (6-vector ``[w; v]``).
-
-    Args:
-        plant: The finalized plant (a scratch context of it is kept for the kinematics).
-        frame: The camera frame.
-    """
-
-    def __init__(self, plant: MultibodyPlant, frame):
-        super().__init__()
-        self._plant = plant
-        self._frame = frame
-        self._plant_context = plant.CreateDefaultContext()
-        self._state_port = self.DeclareVectorInputPort(
-            "plant_state", plant.num_positions() + plant.num_velocities()
-        )
-        self.DeclareVectorOutputPort("V_WC", 6, self._calc_V_WC)
-
-    def _calc_V_WC(self, context: Context, output: BasicVector) -> None:
-        self._plant.SetPositionsAndVelocities(self._plant_context, self._state_port.Eval(context))
-        output.SetFromVector(
-            self._frame.CalcSpatialVelocityInWorld(self._plant_context).get_coeffs()
-        )
+__all__ = ["CameraTimingConfig", "RgbdTimingModel", "copy_image"]

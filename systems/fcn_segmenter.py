@@ -24,6 +24,8 @@ from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
 from shelfpick.models.catalog import NUM_CLASSES
+from shelfpick.perception.camera_model import label_image_to_probabilities
+from shelfpick.perception.segmenter import Segmenter
 
 
 class FcnSegmenter(LeafSystem):
@@ -53,8 +55,6 @@ class FcnSegmenter(LeafSystem):
         if int(num_classes) != num_classes or num_classes < 1:
             raise ValueError(f"num_classes must be a positive integer, got {num_classes}")
         if predictor is None:
-            from shelfpick.perception.segmenter import Segmenter
-
             predictor = Segmenter(checkpoint_path, num_threads=num_threads,
                                   expected_num_classes=int(num_classes),
                                   flip_average=flip_average)
@@ -119,8 +119,9 @@ class FcnSegmenter(LeafSystem):
         output.set_value(image)
 
 
-class LabelImageProbabilities(LeafSystem):
-    """A stand-in segmenter for measurement: probabilities from a ground-truth label image.
+class OracleSegmenter(LeafSystem):
+    """The oracle: a stand-in segmenter for measurement, probabilities from the renderer's label
+    image (``--segmenter oracle``).
 
     Each pixel's true label gets ``true_label_probability`` and the other classes share the
     rest (``label_image_to_probabilities``). Reads the renderer's labels, so only measurement
@@ -132,9 +133,6 @@ class LabelImageProbabilities(LeafSystem):
 
     def __init__(self, num_classes: int = NUM_CLASSES, true_label_probability: float = 0.9):
         super().__init__()
-        from shelfpick.perception.camera_model import label_image_to_probabilities
-
-        self._to_probabilities = label_image_to_probabilities
         self._num_classes = int(num_classes)
         self._true_label_probability = float(true_label_probability)
         if not 1.0 / num_classes <= true_label_probability <= 1.0:
@@ -155,5 +153,5 @@ class LabelImageProbabilities(LeafSystem):
     def _calc_probabilities(self, context: Context, output) -> None:
         labels = np.asarray(self._label_port.Eval(context).data)[:, :, 0]
         output.set_value(
-            self._to_probabilities(labels, self._num_classes, self._true_label_probability)
+            label_image_to_probabilities(labels, self._num_classes, self._true_label_probability)
         )

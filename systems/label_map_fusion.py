@@ -7,11 +7,10 @@ Ports:
 
 * inputs ``depth_image`` (ImageDepth32F, m), ``probabilities`` ((H, W, N) float32, abstract),
   ``X_WC`` (RigidTransform), ``V_WC`` (6-vector ``[w; v]``, the camera's spatial velocity in
-  world, e.g. from :class:`shelfpick.systems.camera_timing.CameraVelocity`), ``clip_box``
+  world, from the camera source), ``clip_box``
   (abstract ``BinBox`` in world, or None while the shelf is not localized);
 * outputs ``map`` (the ``LabelOccupancyMap``, or None before the first fused frame),
-  ``target_points_W`` ((N, 3) float32 centers of the target label's occupied voxels),
-  ``centroid_W`` (3-vector, NaN when the target has no voxel), ``fusion_stats``
+  ``fusion_stats``
   (:class:`FusionStats`), ``last_frame_points_W`` ((M, 3) float32, the last fused frame's points
   inside the clip box, for the visualizer), ``map_revision`` (1-vector, +1 per fused frame).
 
@@ -33,15 +32,14 @@ never modified in place once stored). The map is built at the first fused frame 
 clip box and keeps that grid afterwards.
 """
 
-from __future__ import annotations
-
 import copy
 import dataclasses
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+from pydrake.systems.framework import Context, LeafSystem, State
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F
 
 from shelfpick.perception.camera_model import CameraIntrinsics, depth_image_to_points_W
@@ -55,53 +53,37 @@ _MAX_LAST_FRAME_POINTS = 20000
 
 @dataclasses.dataclass
 class LabelMapFusionConfig:
-    """Settings of the gated map fusion.
+    """When a frame may update the map: only while the camera is still (the scenario's
+    ``gating`` block).
 
     Attributes:
-        target_label: The label whose voxels ``target_points_W`` and ``centroid_W`` report.
         max_speed_m_per_s: Largest camera speed at which the camera counts as still.
         max_angular_speed_rad_per_s: Largest camera angular speed at which it counts as still.
         dwell_s: How long the camera must have been still before a frame is fused.
-        period_s: Period of the fusion update (the camera's frame period).
         max_frames_per_still: Frames fused per still period (0 = no limit).
         gate_enabled: False fuses every frame whatever the motion (for comparisons).
-        map: The label map's settings (voxel size, labels, clamps, carving).
     """
 
-    target_label: int = 1
     max_speed_m_per_s: float = 0.01
     max_angular_speed_rad_per_s: float = 0.02
     dwell_s: float = 0.3
-    period_s: float = 1.0 / 30.0
     max_frames_per_still: int = 1
     gate_enabled: bool = True
-    map: LabelMapConfig = dataclasses.field(default_factory=LabelMapConfig)
 
-    def validate(self) -> None:
+    def validate(self, prefix: str = "LabelMapFusionConfig") -> None:
         """Raises ValueError naming the first bad field and value."""
-        self.map.validate()
-        if not 0 <= self.target_label < self.map.num_labels:
-            raise ValueError(
-                f"LabelMapFusionConfig.target_label must be in [0, {self.map.num_labels}), got "
-                f"{self.target_label}"
-            )
-        if self.map.target_label is not None and self.map.target_label != self.target_label:
-            raise ValueError(
-                f"LabelMapFusionConfig.map.target_label={self.map.target_label} differs from "
-                f"target_label={self.target_label}"
-            )
-        for field in ("max_speed_m_per_s", "max_angular_speed_rad_per_s", "dwell_s"):
+        for field in ("max_speed_m_per_s", "max_angular_speed_rad_per_s"):
             value = getattr(self, field)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"LabelMapFusionConfig.{field} must be >= 0, got {value}")
-        if not (np.isfinite(self.period_s) and self.period_s > 0):
-            raise ValueError(f"LabelMapFusionConfig.period_s must be > 0, got {self.period_s}")
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{prefix}.{field} must be > 0, got {value!r}")
+        if not (math.isfinite(self.dwell_s) and self.dwell_s >= 0):
+            raise ValueError(f"{prefix}.dwell_s must be >= 0, got {self.dwell_s!r}")
         if int(self.max_frames_per_still) != self.max_frames_per_still or (
             self.max_frames_per_still < 0
         ):
             raise ValueError(
-                f"LabelMapFusionConfig.max_frames_per_still must be an integer >= 0, got "
-                f"{self.max_frames_per_still}"
+                f"{prefix}.max_frames_per_still must be an integer >= 0, got "
+                f"{self.max_frames_per_still!r}"
             )
 
 
@@ -153,25 +135,39 @@ class LabelMapFusion(LeafSystem):
 
     Args:
         intrinsics: The depth camera's intrinsics (``CameraIntrinsics`` or ``CameraInfo``).
-        config: The fusion settings.
+        config: The gate's settings.
+        map_config: The label map's settings (voxel size, labels, clamps, carving).
+        period_s: Period of the fusion update (the camera's frame period).
+        target_label: The label a target-only map (``map_config.target_only``) keeps.
     """
 
     def __init__(
         self,
         intrinsics: CameraIntrinsics | CameraInfo,
         config: LabelMapFusionConfig | None = None,
+        map_config: LabelMapConfig | None = None,
+        *,
+        period_s: float = 1.0 / 30.0,
+        target_label: int | None = None,
     ):
         super().__init__()
         intrinsics = CameraIntrinsics.coerce(intrinsics)
         self._intrinsics = intrinsics
         self._config = copy.deepcopy(config) if config is not None else LabelMapFusionConfig()
         self._config.validate()
+        self._map_config = (
+            copy.deepcopy(map_config) if map_config is not None else LabelMapConfig()
+        )
+        self._map_config.validate()
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"LabelMapFusion period_s must be > 0, got {period_s!r}")
+        self._target_label = target_label
 
         self._depth_port = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F())
         )
         self._probabilities_port = self.DeclareAbstractInputPort(
-            "probabilities", Value[object](np.zeros((0, 0, self._config.map.num_labels)))
+            "probabilities", Value[object](np.zeros((0, 0, self._map_config.num_labels)))
         )
         self._X_WC_port = self.DeclareAbstractInputPort(
             "X_WC", AbstractValue.Make(RigidTransform())
@@ -184,13 +180,6 @@ class LabelMapFusion(LeafSystem):
             "map", lambda: Value[object](None),
             lambda context, output: output.set_value(self._state(context).label_map),
             prerequisites_of_calc=state_only,
-        )
-        self.DeclareAbstractOutputPort(
-            "target_points_W", lambda: Value[object](np.zeros((0, 3), np.float32)),
-            self._calc_target_points_W, prerequisites_of_calc=state_only,
-        )
-        self.DeclareVectorOutputPort(
-            "centroid_W", 3, self._calc_centroid_W, prerequisites_of_calc=state_only
         )
         self.DeclareAbstractOutputPort(
             "fusion_stats", lambda: Value[object](FusionStats()),
@@ -207,11 +196,15 @@ class LabelMapFusion(LeafSystem):
             lambda context, output: output.SetFromVector([self._state(context).revision]),
             prerequisites_of_calc=state_only,
         )
-        self.DeclarePeriodicUnrestrictedUpdateEvent(self._config.period_s, 0.0, self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, 0.0, self._update)
 
     @property
     def config(self) -> LabelMapFusionConfig:
         return self._config
+
+    @property
+    def map_config(self) -> LabelMapConfig:
+        return self._map_config
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -219,20 +212,6 @@ class LabelMapFusion(LeafSystem):
 
     def _state(self, context: Context) -> FusionState:
         return context.get_abstract_state(self._state_index).get_value()
-
-    # ---- outputs ---------------------------------------------------------------------------
-
-    def _calc_target_points_W(self, context: Context, output) -> None:
-        label_map = self._state(context).label_map
-        if label_map is None:
-            output.set_value(np.zeros((0, 3), np.float32))
-        else:
-            output.set_value(label_map.occupied_points_W(self._config.target_label))
-
-    def _calc_centroid_W(self, context: Context, output: BasicVector) -> None:
-        label_map = self._state(context).label_map
-        centroid = None if label_map is None else label_map.centroid_W(self._config.target_label)
-        output.SetFromVector(np.full(3, np.nan) if centroid is None else centroid)
 
     # ---- the gate and the update -----------------------------------------------------------
 
@@ -300,8 +279,10 @@ class LabelMapFusion(LeafSystem):
                 (0, 0), np.float32
             )
             if state.label_map is None:
-                label_map = LabelOccupancyMap(clip_box.X_ShelfBin, clip_box.size_m,
-                                              self._config.map)
+                label_map = LabelOccupancyMap(
+                    clip_box.X_ShelfBin, clip_box.size_m, self._map_config,
+                    target_label=self._target_label,
+                )
             else:
                 label_map = copy.deepcopy(state.label_map)
             # A probability image that is no per-pixel distribution would bias every voxel.
@@ -310,8 +291,8 @@ class LabelMapFusion(LeafSystem):
         except (ValueError, AttributeError) as error:
             return state, "bad_input", str(error)
         points_W, _ = depth_image_to_points_W(
-            depth, self._intrinsics, X_WC, self._config.map.min_depth_m,
-            self._config.map.max_depth_m,
+            depth, self._intrinsics, X_WC, self._map_config.min_depth_m,
+            self._map_config.max_depth_m,
         )
         points_W = points_W[label_map.grid.points_to_voxels(points_W)[1]]
         if len(points_W) > _MAX_LAST_FRAME_POINTS:

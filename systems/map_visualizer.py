@@ -1,16 +1,18 @@
 """MapVisualizer: draws the label occupancy map in Meshcat, live and in the saved recording.
 
-Ports (connect them to :class:`shelfpick.systems.label_map_fusion.LabelMapFusion`'s outputs of
-the same names): ``map`` (the ``LabelOccupancyMap`` or None), ``centroid_W`` (3-vector, NaN when
-empty), ``last_frame_points_W`` ((M, 3) float32), ``map_revision`` (1-vector).
+Ports: ``map`` (the ``LabelOccupancyMap`` or None), ``last_frame_points_W`` ((M, 3) float32) and
+``map_revision`` (1-vector) from :class:`shelfpick.systems.label_map_fusion.LabelMapFusion`;
+``target_points_W`` ((N, 3) float32) and ``centroid_W`` (3-vector, NaN when empty) from
+:class:`shelfpick.systems.target_segment.TargetSegmentSystem`, the segment the controller reaches
+to.
 
 What is drawn, under ``prefix`` (default ``/perception``):
 
-* ``{prefix}/map/revision_{k}/target``: the target's occupied voxels, colored by occupancy
-  probability (blue p = 0.5 to red p = 1);
+* ``{prefix}/map/revision_{k}/target``: the target's segment (its occupied shell and the solid
+  under it);
 * ``{prefix}/map/revision_{k}/others``: every other label's occupied voxels, catalog colors;
 * ``{prefix}/map/revision_{k}/last_frame``: the points of the frame that made revision k;
-* ``{prefix}/centroid``: a sphere at the target's voxel centroid.
+* ``{prefix}/centroid``: a sphere at the segment's centroid.
 
 Recording. Meshcat's animations record ``SetTransform`` and ``SetProperty`` but not ``SetObject``
 (the Meshcat documentation of ``StartRecording`` says so: objects are always sent immediately and
@@ -38,6 +40,7 @@ from pydrake.systems.framework import Context, LeafSystem
 from shelfpick.perception.label_map import NO_LABEL, label_palette_rgb
 
 _LAST_FRAME_RGB = (40, 200, 220)
+_TARGET_RGB = (255, 60, 20)
 _MAX_LAST_FRAME_POINTS = 5000
 
 
@@ -55,7 +58,7 @@ class MapVisualizer(LeafSystem):
 
     Args:
         meshcat: The Meshcat to draw into.
-        target_label: The label drawn as the target.
+        target_label: The target's label (its voxels are drawn from ``target_points_W``).
         prefix: Meshcat path prefix.
         publish_period_s: How often the revision is checked.
         voxel_point_size_m: Point size of the voxel clouds (about the voxel size).
@@ -79,6 +82,9 @@ class MapVisualizer(LeafSystem):
         self._prefix = prefix.rstrip("/")
         self._point_size_m = float(voxel_point_size_m)
         self._map_port = self.DeclareAbstractInputPort("map", Value[object](None))
+        self._target_points_port = self.DeclareAbstractInputPort(
+            "target_points_W", Value[object](np.zeros((0, 3), np.float32))
+        )
         self._centroid_port = self.DeclareVectorInputPort("centroid_W", 3)
         self._frame_points_port = self.DeclareAbstractInputPort(
             "last_frame_points_W", Value[object](np.zeros((0, 3), np.float32))
@@ -120,7 +126,10 @@ class MapVisualizer(LeafSystem):
             return
         time_s = context.get_time()
         path = self.revision_path(revision)
-        self._draw_map(path, label_map, self._frame_points_port.Eval(context))
+        self._draw_map(
+            path, label_map, self._target_points_port.Eval(context),
+            self._frame_points_port.Eval(context),
+        )
         # Times only matter while recording (Meshcat ignores them otherwise): hidden from the
         # animation's start until now, and the older revisions hidden from now on.
         self._meshcat.SetProperty(path, "visible", False, 0.0)
@@ -136,12 +145,13 @@ class MapVisualizer(LeafSystem):
             self._meshcat.SetProperty(self.centroid_path, "visible", False, time_s)
         self._drawn_revision = revision
 
-    def _draw_map(self, path: str, label_map, frame_points_W: np.ndarray) -> None:
-        target_positions, target_colors = label_map.meshcat_points(
-            self._target_label, color_by="probability"
-        )
+    def _draw_map(
+        self, path: str, label_map, target_points_W: np.ndarray, frame_points_W: np.ndarray
+    ) -> None:
+        target_points_W = np.asarray(target_points_W, dtype=np.float32).reshape(-1, 3)
         self._meshcat.SetObject(
-            f"{path}/target", _point_cloud(target_positions.T, target_colors.T),
+            f"{path}/target",
+            _point_cloud(target_points_W, np.tile(_TARGET_RGB, (len(target_points_W), 1))),
             self._point_size_m,
         )
         labels = label_map.label_flat()

@@ -1,7 +1,9 @@
 """The shelfpick station: the simulated world as one Drake Diagram with named ports.
 
-``build_station(scenario)`` assembles the MultibodyPlant + SceneGraph (shelf welded at
-``X_WShelf``, the scenario's items in their bins, the humanoid, a floor and the ordered-place tote),
+``build_station(plant_config=..., camera=..., X_WShelf=..., robot=..., bin_contents=...,
+ordered_place=...)`` (the configs it needs, not a whole scenario) assembles the MultibodyPlant +
+SceneGraph (shelf welded at ``X_WShelf``, the items in their bins, the humanoid, a floor and the
+ordered-place tote),
 a VTK renderer, the humanoid's head RGB-D camera (an ``RgbdSensor`` on the head camera frame) and,
 when a Meshcat is given, a ``MeshcatVisualizer``.
 
@@ -17,11 +19,11 @@ Exported ports (the same names a hardware station would use):
   ``query_object``.
 
 The camera renders synchronously whenever an image port is evaluated; ``camera.fps``,
-``capture_offset`` and ``output_delay`` of the scenario's CameraConfig are left to the consumers
+``capture_offset`` and ``output_delay`` of the CameraConfig are left to the consumers
 that sample it (frame gating).
 
 Initial conditions live in the plant's defaults: items' free-body poses (given or sampled with the
-scenario's seed) and the humanoid's nominal posture, so ``diagram.CreateDefaultContext()`` is the
+random seed) and the humanoid's nominal posture, so ``diagram.CreateDefaultContext()`` is the
 starting state.
 """
 
@@ -32,18 +34,16 @@ import dataclasses
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
-    Box,
     MakeRenderEngineVtk,
     Meshcat,
     MeshcatVisualizer,
     MeshcatVisualizerParams,
     RenderEngineVtkParams,
-    Rgba,
     Role,
     SceneGraph,
 )
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
+from pydrake.multibody.plant import MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import (
     Context,
@@ -51,21 +51,14 @@ from pydrake.systems.framework import (
     DiagramBuilder,
     LeafSystem,
 )
-from pydrake.systems.sensors import ImageLabel16I, RgbdSensor
+from pydrake.systems.sensors import CameraConfig, ImageLabel16I, RgbdSensor
 
 from shelfpick.models import humanoid as humanoid_model
-from shelfpick.models.catalog import item_by_name
-from shelfpick.models.items import ITEM_BODY_NAME, add_item, item_half_extents_m
-from shelfpick.models.render_labels import assign_render_labels, catalog_label_image
-from shelfpick.models.scene import sample_drop_poses
-from shelfpick.models.shelf import add_shelf, bin_inner_box_W
-from shelfpick.scenarios.schema import Scenario
-
-FLOOR_SIZE_M = (6.0, 6.0, 0.1)
-FLOOR_FRICTION = CoulombFriction(static_friction=0.8, dynamic_friction=0.6)
-FLOOR_RGBA = Rgba(0.55, 0.52, 0.48, 1.0)
-TOTE_RGBA = Rgba(0.15, 0.35, 0.75, 1.0)
-PEDESTAL_RGBA = Rgba(0.45, 0.42, 0.40, 1.0)
+from shelfpick.models.items import ITEM_BODY_NAME, item_half_extents_m
+from shelfpick.models.render_labels import catalog_label_image
+from shelfpick.models.scene_config import ItemPlacement, OrderedPlace, RobotStance
+from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.systems.world import add_world, place_items
 
 EXPORTED_INPUTS = ("humanoid_desired_state", "humanoid_actuation")
 EXPORTED_OUTPUTS = (
@@ -93,13 +86,12 @@ class Station:
         items: Item instance name -> model instance, in scenario order.
         item_names: Item instance name -> catalog item name.
         item_bins: Item instance name -> the bin it was put in.
-        target_instance_name: The instance name of the scenario's target item.
         camera: The head camera's RgbdSensor.
         meshcat: The Meshcat the station draws into, or None.
         meshcat_visualizer: Its MeshcatVisualizer, or None.
         X_WShelf: The shelf's pose.
+        robot: Where the humanoid stands.
         initial_item_poses: Item instance name -> its initial pose ``X_WItem``.
-        scenario: The scenario the station was built from.
     """
 
     diagram: Diagram
@@ -110,13 +102,12 @@ class Station:
     items: dict[str, ModelInstanceIndex]
     item_names: dict[str, str]
     item_bins: dict[str, str]
-    target_instance_name: str
     camera: RgbdSensor
     meshcat: Meshcat | None
     meshcat_visualizer: MeshcatVisualizer | None
     X_WShelf: RigidTransform
+    robot: RobotStance
     initial_item_poses: dict[str, RigidTransform]
-    scenario: Scenario
 
     input_port_names: tuple[str, ...] = EXPORTED_INPUTS
     output_port_names: tuple[str, ...] = EXPORTED_OUTPUTS
@@ -128,6 +119,13 @@ class Station:
     def item_body(self, instance_name: str):
         """Returns the body of item instance ``instance_name``."""
         return self.plant.GetBodyByName(ITEM_BODY_NAME, self.items[instance_name])
+
+    def item_instance_name(self, item: str, bin_name: str) -> str:
+        """The instance name of catalog item ``item`` in ``bin_name`` (KeyError when absent)."""
+        for name, item_bin in self.item_bins.items():
+            if item_bin == bin_name and self.item_names[name] == item:
+                return name
+        raise KeyError(f"no {item!r} in {bin_name!r}: the station holds {self.item_names}")
 
 
 class CatalogLabelImage(LeafSystem):
@@ -156,59 +154,83 @@ def _abstract_label_image():
     return AbstractValue.Make(ImageLabel16I())
 
 
-def build_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
-    """Builds the station diagram for ``scenario``.
+def build_station(
+    *,
+    plant_config: MultibodyPlantConfig,
+    camera: CameraConfig,
+    X_WShelf: RigidTransform,
+    robot: RobotStance,
+    bin_contents: dict[str, list[ItemPlacement]],
+    ordered_place: OrderedPlace,
+    random_seed: int = 0,
+    meshcat: Meshcat | None = None,
+    meshcat_publish_period_s: float = 1.0 / 32.0,
+) -> Station:
+    """Builds the station diagram: plant, shelf, items, humanoid, tote, head camera.
 
     Args:
-        scenario: A validated scenario.
+        plant_config: The MultibodyPlant settings (discrete: the humanoid's PD needs it).
+        camera: The head RGB-D camera (on the humanoid's head camera frame, offset by ``X_PB``).
+        X_WShelf: The shelf's pose in world.
+        robot: Where the humanoid stands.
+        bin_contents: Bin name -> its items (given poses, or dropped from a seeded draw).
+        ordered_place: The tote.
+        random_seed: Seeds the drop poses of the items without a given pose.
         meshcat: When given, a MeshcatVisualizer (illustration role) draws into it.
+        meshcat_publish_period_s: Its publish period.
 
     Returns:
         The Station.
     """
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
-    # Add the renderer first so every perception geometry registered later lands in it.
-    scene_graph.AddRenderer(scenario.camera.renderer_name, _make_render_engine(scenario))
+    world = add_world(
+        builder,
+        plant_config=plant_config,
+        renderer_name=camera.renderer_name,
+        render_engine=_make_render_engine(camera),
+        X_WShelf=X_WShelf,
+        placed_items=place_items(bin_contents, random_seed, X_WShelf),
+        robot=robot,
+        ordered_place=ordered_place,
+    )
+    plant, scene_graph, humanoid = world.plant, world.scene_graph, world.humanoid
 
-    X_WShelf = scenario.X_WShelf_rigid()
-    shelf = add_shelf(plant, X_WShelf)
-    humanoid = humanoid_model.add_humanoid(plant)
-    items, item_names, item_bins = _add_items(plant, scenario)
-    _add_floor(plant)
-    _add_ordered_place(plant, scenario)
+    sensor = _add_head_camera(builder, plant, scene_graph, humanoid, camera)
+    _export_ports(builder, plant, scene_graph, humanoid, sensor)
+    meshcat_visualizer = None
+    if meshcat is not None:
+        meshcat_visualizer = MeshcatVisualizer.AddToBuilder(
+            builder,
+            scene_graph,
+            meshcat,
+            MeshcatVisualizerParams(
+                role=Role.kIllustration, publish_period=meshcat_publish_period_s, prefix="station"
+            ),
+        )
 
-    initial_item_poses = _initial_item_poses(scenario, X_WShelf, item_names, item_bins)
-    for instance_name, X_WItem in initial_item_poses.items():
-        body = plant.GetBodyByName(ITEM_BODY_NAME, items[instance_name])
-        plant.SetDefaultFloatingBaseBodyPose(body, X_WItem)
-
-    plant.Finalize()
-
-    stance = scenario.robot
-    plant.SetDefaultPositions(
-        humanoid,
-        humanoid_model.nominal_positions(
-            plant,
-            humanoid,
-            base_xy_yaw=(stance.base_x_m, stance.base_y_m, np.deg2rad(stance.base_yaw_deg)),
-        ),
+    diagram = builder.Build()
+    diagram.set_name("shelfpick_station")
+    return Station(
+        diagram=diagram,
+        plant=plant,
+        scene_graph=scene_graph,
+        humanoid=humanoid,
+        shelf=world.shelf,
+        items=world.items,
+        item_names=world.item_names,
+        item_bins=world.item_bins,
+        camera=sensor,
+        meshcat=meshcat,
+        meshcat_visualizer=meshcat_visualizer,
+        X_WShelf=X_WShelf,
+        robot=robot,
+        initial_item_poses=world.initial_item_poses,
     )
 
-    assign_render_labels(
-        plant,
-        scene_graph,
-        item_instances={
-            instance: item_by_name(item_names[name]).label for name, instance in items.items()
-        },
-        robot_instances=(humanoid,),
-        shelf_instances=(shelf,),
-    )
 
-    camera = _add_head_camera(builder, plant, scene_graph, humanoid, scenario)
+def _export_ports(builder, plant, scene_graph, humanoid, camera: RgbdSensor) -> None:
     catalog_labels = builder.AddNamedSystem("catalog_label_image", CatalogLabelImage())
     builder.Connect(camera.label_image_output_port(), catalog_labels.get_input_port())
-
     builder.ExportInput(plant.get_desired_state_input_port(humanoid), "humanoid_desired_state")
     builder.ExportInput(plant.get_actuation_input_port(humanoid), "humanoid_actuation")
     builder.ExportOutput(camera.color_image_output_port(), "color_image")
@@ -219,44 +241,6 @@ def build_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station
     builder.ExportOutput(plant.get_state_output_port(humanoid), "humanoid_state")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
-
-    meshcat_visualizer = None
-    if meshcat is not None:
-        meshcat_visualizer = MeshcatVisualizer.AddToBuilder(
-            builder,
-            scene_graph,
-            meshcat,
-            MeshcatVisualizerParams(
-                role=Role.kIllustration,
-                publish_period=scenario.visualization.publish_period_s,
-                prefix="station",
-            ),
-        )
-
-    diagram = builder.Build()
-    diagram.set_name("shelfpick_station")
-    target_instance_name = next(
-        name
-        for name, bin_name in item_bins.items()
-        if bin_name == scenario.target.bin and item_names[name] == scenario.target.item
-    )
-    return Station(
-        diagram=diagram,
-        plant=plant,
-        scene_graph=scene_graph,
-        humanoid=humanoid,
-        shelf=shelf,
-        items=items,
-        item_names=item_names,
-        item_bins=item_bins,
-        target_instance_name=target_instance_name,
-        camera=camera,
-        meshcat=meshcat,
-        meshcat_visualizer=meshcat_visualizer,
-        X_WShelf=X_WShelf,
-        initial_item_poses=initial_item_poses,
-        scenario=scenario,
-    )
 
 
 # ---- the humanoid's set point --------------------------------------------------------------------
@@ -334,12 +318,9 @@ def _clamp_to_limits(joint, value: float) -> float:
 
 
 def nominal_humanoid_positions(station: Station) -> np.ndarray:
-    """Returns the humanoid's nominal posture at the scenario's standing point."""
-    stance = station.scenario.robot
+    """Returns the humanoid's nominal posture at the station's standing point."""
     return humanoid_model.nominal_positions(
-        station.plant,
-        station.humanoid,
-        base_xy_yaw=(stance.base_x_m, stance.base_y_m, np.deg2rad(stance.base_yaw_deg)),
+        station.plant, station.humanoid, base_xy_yaw=station.robot.base_xy_yaw()
     )
 
 
@@ -372,98 +353,14 @@ def item_speed_m_per_s(station: Station, plant_context: Context, instance_name: 
 # ---- builders ------------------------------------------------------------------------------------
 
 
-def _make_render_engine(scenario: Scenario):
-    renderer_class = scenario.camera.renderer_class
+def _make_render_engine(camera: CameraConfig):
+    renderer_class = camera.renderer_class
     if isinstance(renderer_class, RenderEngineVtkParams):
         params = renderer_class
     else:
         params = RenderEngineVtkParams()
-        params.default_clear_color = scenario.camera.background.rgba[:3]
+        params.default_clear_color = camera.background.rgba[:3]
     return MakeRenderEngineVtk(params)
-
-
-def _add_items(plant: MultibodyPlant, scenario: Scenario):
-    items: dict[str, ModelInstanceIndex] = {}
-    item_names: dict[str, str] = {}
-    item_bins: dict[str, str] = {}
-    for bin_name in sorted(scenario.bin_contents):
-        for placement in scenario.bin_contents[bin_name]:
-            instance = add_item(plant, placement.name)
-            instance_name = plant.GetModelInstanceName(instance)
-            items[instance_name] = instance
-            item_names[instance_name] = placement.name
-            item_bins[instance_name] = bin_name
-    return items, item_names, item_bins
-
-
-def _initial_item_poses(
-    scenario: Scenario,
-    X_WShelf: RigidTransform,
-    item_names: dict[str, str],
-    item_bins: dict[str, str],
-) -> dict[str, RigidTransform]:
-    """Given poses as they are; the others drawn per bin (sorted bin order) from one seeded rng."""
-    rng = np.random.default_rng(scenario.random_seed)
-    poses: dict[str, RigidTransform] = {}
-    for bin_name in sorted(scenario.bin_contents):
-        bin_box_W = bin_inner_box_W(bin_name, X_WShelf)
-        instance_names = [name for name, item_bin in item_bins.items() if item_bin == bin_name]
-        placements = scenario.bin_contents[bin_name]
-        random_names = [
-            name
-            for name, placement in zip(instance_names, placements, strict=True)
-            if placement.X_BinItem is None
-        ]
-        sampled = sample_drop_poses(rng, bin_box_W, [item_names[name] for name in random_names])
-        sampled_by_name = dict(zip(random_names, sampled, strict=True))
-        for name, placement in zip(instance_names, placements, strict=True):
-            if placement.X_BinItem is None:
-                poses[name] = sampled_by_name[name]
-            else:
-                poses[name] = bin_box_W.X_ShelfBin @ placement.X_BinItem.GetDeterministicValue()
-    return poses
-
-
-def _add_floor(plant: MultibodyPlant) -> None:
-    # A big box whose top face is z = 0 (a box rather than a half-space so it also draws).
-    X_WFloor = RigidTransform([0.0, 0.0, -FLOOR_SIZE_M[2] / 2])
-    floor = Box(*FLOOR_SIZE_M)
-    plant.RegisterCollisionGeometry(plant.world_body(), X_WFloor, floor, "floor", FLOOR_FRICTION)
-    plant.RegisterVisualGeometry(
-        plant.world_body(), X_WFloor, floor, "floor_visual", FLOOR_RGBA.rgba
-    )
-
-
-def _add_ordered_place(plant: MultibodyPlant, scenario: Scenario) -> None:
-    """Adds the tote (an open box) and its pedestal as static world geometry."""
-    place = scenario.ordered_place
-    p_WBottom = np.asarray(place.p_WToteBottom_m, dtype=float)
-    size_x, size_y, size_z = place.size_m
-    wall = place.wall_thickness_m
-    boxes = {
-        "tote_bottom": ((size_x, size_y, wall), (0.0, 0.0, wall / 2)),
-        "tote_wall_xpos": ((wall, size_y, size_z), (size_x / 2 - wall / 2, 0.0, size_z / 2)),
-        "tote_wall_xneg": ((wall, size_y, size_z), (-size_x / 2 + wall / 2, 0.0, size_z / 2)),
-        "tote_wall_ypos": ((size_x, wall, size_z), (0.0, size_y / 2 - wall / 2, size_z / 2)),
-        "tote_wall_yneg": ((size_x, wall, size_z), (0.0, -size_y / 2 + wall / 2, size_z / 2)),
-    }
-    for name, (size, p_BottomBox) in boxes.items():
-        _register_static_box(plant, name, size, p_WBottom + np.asarray(p_BottomBox), TOTE_RGBA)
-    if p_WBottom[2] > 0:
-        _register_static_box(
-            plant,
-            "tote_pedestal",
-            (size_x * 0.9, size_y * 0.9, p_WBottom[2]),
-            p_WBottom - np.array([0.0, 0.0, p_WBottom[2] / 2]),
-            PEDESTAL_RGBA,
-        )
-
-
-def _register_static_box(plant, name, size, p_WBox, rgba: Rgba) -> None:
-    X_WBox = RigidTransform(p_WBox)
-    shape = Box(*size)
-    plant.RegisterCollisionGeometry(plant.world_body(), X_WBox, shape, name, FLOOR_FRICTION)
-    plant.RegisterVisualGeometry(plant.world_body(), X_WBox, shape, f"{name}_visual", rgba.rgba)
 
 
 def _add_head_camera(
@@ -471,15 +368,14 @@ def _add_head_camera(
     plant: MultibodyPlant,
     scene_graph: SceneGraph,
     humanoid: ModelInstanceIndex,
-    scenario: Scenario,
+    config: CameraConfig,
 ) -> RgbdSensor:
-    """Adds the RgbdSensor on the head camera frame's body, configured from ``scenario.camera``.
+    """Adds the RgbdSensor on the head camera frame's body, configured from ``config``.
 
     ``ApplyCameraConfig`` is not used because it also wires LCM publishers; the sensor is built
     from the same config (``CameraConfig.MakeCameras``) instead. ``camera.X_PB`` is an extra offset
     of the sensor in the head camera frame (identity by default).
     """
-    config = scenario.camera
     color_camera, depth_camera = config.MakeCameras()
     camera_frame = plant.GetFrameByName(humanoid_model.CAMERA_FRAME, humanoid)
     X_BodyCamera = camera_frame.GetFixedPoseInBodyFrame() @ config.X_PB.GetDeterministicValue()

@@ -1,15 +1,12 @@
-"""Sensor timing model (depth one frame older than color) and the camera velocity."""
+"""Sensor timing model: depth one frame older than color, sample-and-hold of the frames."""
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import FixedOffsetFrame, RevoluteJoint, SpatialInertia
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from shelfpick.systems.camera_timing import CameraTimingConfig, CameraVelocity, RgbdTimingModel
+from shelfpick.systems.camera_timing import CameraTimingConfig, RgbdTimingModel, copy_image
 
 PERIOD_S = 0.1
 
@@ -78,24 +75,18 @@ def test_bad_config_names_the_field():
             RgbdTimingModel(bad)
 
 
-def test_camera_velocity_is_the_body_velocity_shifted_to_the_camera():
-    # A body spinning at 2 rad/s about world z; the camera 1 m out along the body's x axis.
-    builder = DiagramBuilder()
-    plant = builder.AddSystem(MultibodyPlant(0.0))
-    body = plant.AddRigidBody("head", SpatialInertia.SolidSphereWithMass(1.0, 0.1))
-    joint = plant.AddJoint(RevoluteJoint("spin", plant.world_frame(), body.body_frame(),
-                                         [0.0, 0.0, 1.0]))
-    camera = plant.AddFrame(FixedOffsetFrame("camera", body.body_frame(),
-                                             RigidTransform([1.0, 0.0, 0.0])))
-    plant.Finalize()
-    velocity = builder.AddSystem(CameraVelocity(plant, camera))
-    builder.Connect(plant.get_body_poses_output_port(), velocity.GetInputPort("body_poses"))
-    builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                    velocity.GetInputPort("body_spatial_velocities"))
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    plant_context = plant.GetMyContextFromRoot(context)
-    joint.set_angle(plant_context, np.pi / 2)  # camera at (0, 1, 0), moving along -x
-    joint.set_angular_rate(plant_context, 2.0)
-    V_WC = velocity.GetOutputPort("V_WC").Eval(velocity.GetMyContextFromRoot(context))
-    np.testing.assert_allclose(V_WC, [0.0, 0.0, 2.0, -2.0, 0.0, 0.0], atol=1e-12)
+def test_bad_config_messages_name_the_prefix_field_and_value():
+    with pytest.raises(ValueError, match=r"perception.timing.lag_frames must be an integer in "
+                       r"\[0, 30\], got 31"):
+        CameraTimingConfig(lag_frames=31).validate("perception.timing")
+    with pytest.raises(ValueError, match="CameraTimingConfig.lagging_stream .* got 'both'"):
+        CameraTimingConfig(lagging_stream="both").validate()
+
+
+def test_copy_image_is_deep_and_keeps_empty_images_empty():
+    image = ImageRgba8U(4, 3)
+    image.mutable_data[:] = 7
+    copy = copy_image(image)
+    image.mutable_data[:] = 0
+    assert copy.width() == 4 and np.all(copy.data == 7)
+    assert copy_image(ImageDepth32F()).size() == 0

@@ -6,8 +6,8 @@ import subprocess
 import numpy as np
 import pytest
 
+from shelfpick.models.catalog import item_by_label, label_palette_rgb
 from shelfpick.scenarios.cli import SUBCOMMANDS, main
-from shelfpick.scenarios.runner import label_palette
 from shelfpick.scenarios.schema import default_scenario_path
 
 
@@ -44,7 +44,8 @@ def test_bad_scenario_exits_2_with_one_line_and_no_traceback(tmp_path, shelfpick
     assert completed.returncode == 2
     assert "Traceback" not in completed.stderr
     lines = completed.stderr.strip().splitlines()
-    assert lines == [f"shelfpick: error: {bad}: map.voxel_size_m must be > 0, got 0.0"]
+    message = "map.voxel_size_m must be in [0.001, 0.01] m, got 0.0"
+    assert lines == [f"shelfpick: error: {bad}: {message}"]
     assert not (tmp_path / "out").exists()
 
 
@@ -56,11 +57,14 @@ def test_missing_scenario_file_exits_2(tmp_path, capsys):
 
 
 def test_label_palette_is_fixed_and_distinct():
-    palette = label_palette(40)
-    assert palette.shape == (40, 3)
-    np.testing.assert_array_equal(palette[0], [0, 0, 0])
-    np.testing.assert_array_equal(palette[1], [128, 0, 0])  # the VOC palette's first entries
-    np.testing.assert_array_equal(palette[2], [0, 128, 0])
+    palette = label_palette_rgb(40)
+    assert palette.shape == (40, 3) and palette.dtype == np.uint8
+    np.testing.assert_array_equal(palette, label_palette_rgb(40))
+    np.testing.assert_array_equal(palette[0], [128, 128, 128])  # the background
+    # An item's label has the item's main color.
+    np.testing.assert_array_equal(
+        palette[1], np.round(np.asarray(item_by_label(1).colors[0]) * 255).astype(np.uint8)
+    )
     assert len({tuple(color) for color in palette}) == 40
 
 

@@ -5,6 +5,9 @@ import json
 import numpy as np
 import pytest
 
+from shelfpick.perception.sensor_noise import frame_is_dropped
+from shelfpick.scenarios.pick_runner import PickOptions, run
+from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import default_scenario_path, load_scenario
 
 
@@ -25,10 +28,10 @@ def short_scenario(seed: int):
     return scenario
 
 
-def run(scenario, out):
-    from shelfpick.scenarios.pick_runner import run_pick
-
-    run_pick(scenario, out, use_meshcat=False, max_sim_time_s=7.0, show_progress=False)
+def run_short(scenario, out):
+    options = PickOptions(output_dir=out, use_meshcat=False, max_sim_time_s=7.0,
+                          show_progress=False)
+    run(scenario=scenario, options=options)
     result = json.loads((out / "result.json").read_text())
     timings = result.pop("timings")
     return result, timings
@@ -36,8 +39,8 @@ def run(scenario, out):
 
 @pytest.mark.slow
 def test_two_runs_with_one_seed_give_identical_results(tmp_path):
-    first, first_timings = run(short_scenario(7), tmp_path / "first")
-    second, second_timings = run(short_scenario(7), tmp_path / "second")
+    first, first_timings = run_short(short_scenario(7), tmp_path / "first")
+    second, second_timings = run_short(short_scenario(7), tmp_path / "second")
     # The run got as far as fusing a view (the FCN, the faults and the map all took part).
     assert first["fusion"]["frames_fused"] >= 1, first["controller_log"]
     assert first["sensor_frames"]["frames_dropped"] > 0
@@ -51,14 +54,12 @@ def test_two_runs_with_one_seed_give_identical_results(tmp_path):
 
 
 def test_the_seed_reaches_the_item_poses_and_the_faults():
-    from shelfpick.perception.sensor_noise import frame_is_dropped
-    from shelfpick.systems.station import build_station
 
     poses = []
     for seed in (7, 7, 8):
         scenario = short_scenario(seed)
         scenario.camera.width, scenario.camera.height = 32, 24
-        station = build_station(scenario)
+        station = make_station(scenario)
         poses.append(
             {name: X.GetAsMatrix4() for name, X in station.initial_item_poses.items()}
         )

@@ -8,14 +8,14 @@ Probabilities are the ground-truth labels made soft (0.9 on the true label), so 
 does not depend on the network. Two fusions (40-label maps, 5 mm) see the same frames: one gated by
 the camera velocity from the plant's kinematics, one that fuses every frame.
 
-Measured (160x120, see the printout): the target's solid segment (the map's shadow-based
-completion, as the pipeline reports it) has a box IU of about 0.55 with the gate and 0.17-0.26
-without it. Without the gate a third of the target's voxels lie more than 1 cm outside its true
-box, neighbors' labels land inside it and the centroid is worse; with the gate there are none and
-the map is bit-identical to a synchronized sensor's. The paper's surface-only box IU, however, is
-HIGHER without the gate (about 0.11 vs 0.02): the still views give a one-voxel shell that fills
-little of the box (and the top layer's voxel centers sit just above the top face), while the smear
-along the viewing rays puts voxels inside the box. The test prints and checks both.
+Measured (160x120, see the printout): the target's solid segment (``target_segment_mask`` with
+the solid completion, as the pipeline reports it) has a box IU more than twice as high with the
+gate as without it. Without the gate a third of the target's voxels lie more than 1 cm outside
+its true box, neighbors' labels land inside it and the centroid is worse; with the gate there are
+none and the map is bit-identical to a synchronized sensor's. The paper's surface-only box IU,
+however, is HIGHER without the gate: the still views give a one-voxel shell that fills little of
+the box (and the top layer's voxel centers sit just above the top face), while the smear along the
+viewing rays puts voxels inside the box. The test prints and checks both.
 """
 
 import numpy as np
@@ -48,14 +48,11 @@ from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.checkerboard_localization import rendered_image_intrinsics
 from shelfpick.perception.label_map import LabelMapConfig
 from shelfpick.perception.metrics3d import voxel_counts, voxels_in_oriented_box
-from shelfpick.perception.solid_completion import complete_solid
+from shelfpick.perception.target_segment import target_segment_mask
 from shelfpick.planning.look_around import LookAroundConfig, look_around_viewpoints
-from shelfpick.systems.camera_timing import (
-    CameraTimingConfig,
-    CameraVelocityFromState,
-    RgbdTimingModel,
-)
-from shelfpick.systems.fcn_segmenter import LabelImageProbabilities
+from shelfpick.systems.camera_kinematics import CameraKinematics
+from shelfpick.systems.camera_timing import CameraTimingConfig, RgbdTimingModel
+from shelfpick.systems.fcn_segmenter import OracleSegmenter
 from shelfpick.systems.label_map_fusion import LabelMapFusion, LabelMapFusionConfig
 from shelfpick.systems.station import CatalogLabelImage
 
@@ -73,8 +70,8 @@ NEIGHBORS = (
 )
 
 
-def _build(gated_config, ungated_config, move_s=MOVE_S, pan_offsets_rad=PAN_OFFSETS_RAD,
-           target_item=TARGET_ITEM, neighbors=(), lag_frames=1):
+def _build(map_config, target_label, gated_config, ungated_config, move_s=MOVE_S,
+           pan_offsets_rad=PAN_OFFSETS_RAD, target_item=TARGET_ITEM, neighbors=(), lag_frames=1):
     builder = DiagramBuilder()
     scene_graph = builder.AddSystem(SceneGraph())
     scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
@@ -149,18 +146,20 @@ def _build(gated_config, ungated_config, move_s=MOVE_S, pan_offsets_rad=PAN_OFFS
     builder.Connect(sensor.depth_image_32F_output_port(), timing.GetInputPort("depth_image"))
     builder.Connect(sensor.body_pose_in_world_output_port(), timing.GetInputPort("X_WC"))
     builder.Connect(catalog_labels.get_output_port(), timing.GetInputPort("label_image"))
-    probabilities = builder.AddSystem(LabelImageProbabilities(true_label_probability=0.9))
+    probabilities = builder.AddSystem(OracleSegmenter(true_label_probability=0.9))
     builder.Connect(timing.GetOutputPort("label_image"), probabilities.get_input_port())
-    velocity = builder.AddSystem(CameraVelocityFromState(plant, camera_frame))
-    builder.Connect(source.get_output_port(), velocity.get_input_port())
+    velocity = builder.AddSystem(CameraKinematics(plant, camera_frame))
+    builder.Connect(source.get_output_port(), velocity.GetInputPort("state"))
     intrinsics = rendered_image_intrinsics(CameraIntrinsics.from_camera_info(info))
     fusions = []
     for config in (gated_config, ungated_config):
-        fusion = builder.AddSystem(LabelMapFusion(intrinsics, config))
+        fusion = builder.AddSystem(
+            LabelMapFusion(intrinsics, config, map_config, target_label=target_label)
+        )
         builder.Connect(timing.GetOutputPort("depth_image"), fusion.GetInputPort("depth_image"))
         builder.Connect(probabilities.get_output_port(), fusion.GetInputPort("probabilities"))
         builder.Connect(timing.GetOutputPort("X_WC"), fusion.GetInputPort("X_WC"))
-        builder.Connect(velocity.get_output_port(), fusion.GetInputPort("V_WC"))
+        builder.Connect(velocity.GetOutputPort("V_WC"), fusion.GetInputPort("V_WC"))
         fusions.append(fusion)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
@@ -173,7 +172,8 @@ def _build(gated_config, ungated_config, move_s=MOVE_S, pan_offsets_rad=PAN_OFFS
 def _measure(label_map, target, X_WItem, size_m):
     truth = voxels_in_oriented_box(label_map, X_WItem, size_m)
     counts = voxel_counts(label_map, label_map.occupied_mask(target), truth)
-    solid_counts = voxel_counts(label_map, complete_solid(label_map, target), truth)
+    solid = target_segment_mask(label_map, target, solid_completion=True)
+    solid_counts = voxel_counts(label_map, solid, truth)
     points_W = label_map.occupied_points_W(target)
     p_ItemPoints = X_WItem.inverse().multiply(points_W.T).T
     # Farther than 1 cm outside the true box: smear, not voxel quantization.
@@ -192,14 +192,10 @@ def _measure(label_map, target, X_WItem, size_m):
 
 def _run(lag_frames):
     target = item_by_name(TARGET_ITEM).label
-    # Shadows on, as in the pipeline, with the thickness limit set from the target's catalog size.
-    map_config = LabelMapConfig(
-        voxel_size_m=0.005, track_shadows=True,
-        shadow_thickness_m=float(max(item_by_name(TARGET_ITEM).dims_m)),
-    )
-    common = dict(target_label=target, map=map_config,
-                  max_speed_m_per_s=0.01, max_angular_speed_rad_per_s=0.02, dwell_s=0.2)
+    map_config = LabelMapConfig(voxel_size_m=0.005)
+    common = dict(max_speed_m_per_s=0.01, max_angular_speed_rad_per_s=0.02, dwell_s=0.2)
     diagram, context, fusions, X_WItem, size_m, end_time = _build(
+        map_config, target,
         LabelMapFusionConfig(**common), LabelMapFusionConfig(**common, gate_enabled=False),
         lag_frames=lag_frames, neighbors=NEIGHBORS,
     )

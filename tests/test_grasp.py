@@ -7,14 +7,23 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from shelfpick.models.humanoid import GRIPPER_OPEN_M
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.grasp import (
+    FOREARM_RADIUS_M,
+    WRIST_TO_TOOL_M,
     GraspConfig,
     GraspDecisionError,
+    ItemExtent,
     bin_lip_height_W,
     choose_arm,
     decide_grasp,
+    finger_openings_m,
     hand_drop_below_tool_m,
+    item_extent_Bin,
     item_top_z,
+    lift_height_m,
+    palm_drop_below_tool_m,
     place_tool_position_W,
+    tool_depth_x_Bin,
+    tool_height_and_pitch,
 )
 
 # The robot stands at x = 1.15 facing the shelf (-x): its left (+y of its base) is world -y.
@@ -141,3 +150,69 @@ def test_place_releases_the_item_just_above_the_totes_rim():
     p = place_tool_position_W([1.0, -0.6, 0.7], [0.3, 0.4, 0.12], grasp)
     # Rim at 0.82; item bottom 3 cm above it; the tool holds the item 0.07 m above its bottom.
     np.testing.assert_allclose(p, [1.0, -0.6, 0.82 + 0.03 + 0.07], atol=1e-9)
+
+
+def test_item_extent_is_measured_in_the_bin_frame():
+    box = bin_inner_box_W("bin_H", X_WShelf)
+    X_WBin = box.X_ShelfBin
+    size = (0.10, 0.06, 0.04)
+    center_W = X_WBin @ np.array([0.02, -0.01, -0.05])
+    item = item_extent_Bin(box_points(center_W, size), center_W, X_WBin, np.array([0, 1.0, 0]))
+    np.testing.assert_allclose(item.centroid_Bin, [0.02, -0.01, -0.05], atol=1e-12)
+    assert item.width_m == pytest.approx(0.06)  # along the closing axis (world y)
+    assert item.height_m == pytest.approx(0.04)
+    assert item.bottom_z_Bin == pytest.approx(-0.07)
+    assert item.top_z_Bin == pytest.approx(-0.03)
+    assert item.front_x_Bin == pytest.approx(0.07)  # toward the opening
+
+
+def test_finger_openings_clear_the_item_and_squeeze_past_it():
+    config = GraspConfig()
+    assert finger_openings_m(0.11, config) == pytest.approx((0.075, 0.035))
+    # Narrow items: the opening's floor; the squeeze never commands a negative opening.
+    assert finger_openings_m(0.01, config) == pytest.approx((0.03, 0.0))
+    assert finger_openings_m(0.18, config) == pytest.approx((GRIPPER_OPEN_M, 0.07))  # capped
+    with pytest.raises(GraspDecisionError, match="0.195 m wide"):
+        finger_openings_m(0.195, config)
+
+
+def test_a_high_tool_is_level_and_a_low_one_pitches_down_over_the_lip():
+    config = GraspConfig()
+    floor, lip = -0.1, -0.071
+    tool_z, pitch = tool_height_and_pitch(0.0, floor, lip, config)
+    assert (tool_z, pitch) == (0.0, 0.0)  # the wrist passes over the lip level
+    tool_z, pitch = tool_height_and_pitch(floor, floor, lip, config)
+    # The hand's lowest point clears the floor, and the wrist then clears the lip.
+    assert tool_z == pytest.approx(
+        floor + hand_drop_below_tool_m(pitch) + config.palm_floor_clearance_m, abs=1e-6
+    )
+    wrist_rise = WRIST_TO_TOOL_M * np.sin(pitch)
+    assert tool_z + wrist_rise == pytest.approx(
+        lip + FOREARM_RADIUS_M + config.wrist_lip_clearance_m, abs=1e-6
+    )
+
+
+def test_tool_depth_is_the_centroids_only_when_the_palm_passes_over_the_item():
+    config = GraspConfig()
+    flat = ItemExtent(np.array([-0.05, 0.0, -0.085]), 0.1, -0.1, 0.03, 0.07)
+    tall = ItemExtent(np.array([-0.05, 0.0, -0.03]), 0.1, -0.1, 0.14, 0.005)
+    pitch = np.deg2rad(30)
+    high_tool = flat.top_z_Bin + palm_drop_below_tool_m(pitch) + 0.01
+    assert tool_depth_x_Bin(flat, high_tool, pitch, config) == pytest.approx(-0.05)
+    # The palm would hit the tall item: the tool stops 3 cm past its front face.
+    assert tool_depth_x_Bin(tall, -0.03, 0.0, config) == pytest.approx(0.005 - 0.03)
+
+
+def test_lift_clears_the_lip_and_stops_under_the_ceiling():
+    config = GraspConfig()
+    item = ItemExtent(np.array([0.0, 0.0, -0.07]), 0.1, -0.1, 0.06, 0.05)
+    lift = lift_height_m(item, -0.07, 0.0, -0.07, 0.1, config)
+    assert lift == pytest.approx(-0.07 + config.lip_clearance_m + 0.1)  # the item's bottom
+    # The forearm's top is at -0.03: under a ceiling at 0.03 the lift stops 3 cm below it.
+    assert lift_height_m(item, -0.07, 0.0, -0.07, 0.03, config) == pytest.approx(0.03)
+    assert lift_height_m(item, -0.07, 0.0, -0.07, -0.05, config) == 0.0  # no room at all
+
+
+def test_grasp_config_errors_name_the_prefix_the_field_and_the_value():
+    with pytest.raises(ValueError, match=r"controller.grasp.lip_clearance_m must be >= 0, got -1"):
+        GraspConfig(lip_clearance_m=-1).validate("controller.grasp")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pydrake.geometry import Box, Cylinder, Role, Sphere
+from pydrake.geometry import Box, Cylinder, Role, SceneGraph, Sphere
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
@@ -46,8 +46,6 @@ def _shape_points_G(shape) -> np.ndarray:
 
 def _parse_all_items():
     plant = MultibodyPlant(time_step=1e-3)
-    from pydrake.geometry import SceneGraph
-
     scene_graph = SceneGraph()
     plant.RegisterAsSourceForSceneGraph(scene_graph)
     instances = {name: add_item(plant, name) for name in item_names()}

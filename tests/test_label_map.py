@@ -1,3 +1,5 @@
+import dataclasses
+import json
 import math
 
 import numpy as np
@@ -6,14 +8,8 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RotationMatrix
 
 from shelfpick.models.catalog import item_by_label
-from shelfpick.perception.label_map import (
-    NO_LABEL,
-    LabelMapConfig,
-    LabelOccupancyMap,
-    VoxelGrid,
-    logit,
-    segment_oriented_box_W,
-)
+from shelfpick.perception.label_map import NO_LABEL, LabelMapConfig, LabelOccupancyMap, logit
+from shelfpick.perception.voxel_grid import VoxelGrid, segment_oriented_box_W
 
 LO = float(np.float32(logit(0.12)))
 HI = float(np.float32(logit(0.97)))
@@ -26,12 +22,13 @@ def translation(p):
     return X
 
 
-def small_map(**config):
+def small_map(target_label=None, **config):
     """A 4 x 2 x 2 grid of 1 cm voxels spanning [0, 0.04) x [0, 0.02) x [0, 0.02) in world."""
     return LabelOccupancyMap(
         translation([0.02, 0.01, 0.01]),
         [0.04, 0.02, 0.02],
         LabelMapConfig(voxel_size_m=0.01, **config),
+        target_label,
     )
 
 
@@ -49,11 +46,33 @@ def test_voxel_size_out_of_range_is_named(voxel_size_m):
 
 @pytest.mark.parametrize(
     "field, value",
-    [("target_label", 40), ("p_min", 0.6), ("p_max", 1.0), ("p_miss", 0.5), ("num_labels", 0)],
+    [
+        ("p_min", 0.6),
+        ("p_max", 1.0),
+        ("p_max", 0.5),
+        ("p_miss", 0.5),
+        ("num_labels", 0),
+        ("carve_margin_voxels", -1.0),
+        ("min_depth_m", -0.1),
+        ("max_depth_m", 0.0),
+    ],
 )
 def test_bad_config_fields_are_named(field, value):
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ValueError, match=rf"^LabelMapConfig\.{field} must .*, got {value!r}"):
         LabelMapConfig(**{field: value}).validate()
+    with pytest.raises(ValueError, match=rf"^Scenario\.map\.{field} must"):
+        LabelMapConfig(**{field: value}).validate(prefix="Scenario.map")
+
+
+def test_target_label_is_required_by_a_target_only_map_and_ignored_otherwise():
+    config = LabelMapConfig(voxel_size_m=0.01, target_only=True)
+    with pytest.raises(ValueError, match="target_label is required"):
+        LabelOccupancyMap(np.eye(4), [0.04, 0.02, 0.02], config)
+    with pytest.raises(ValueError, match="target_label must be an integer in \\[0, 40\\), got 40"):
+        LabelOccupancyMap(np.eye(4), [0.04, 0.02, 0.02], config, target_label=40)
+    full = small_map(target_label=5)
+    assert not full.is_target_only and full.target_label is None
+    assert full.labels == tuple(range(40)) and full.num_channels == 40
 
 
 def test_bad_clip_box_is_named():
@@ -66,15 +85,19 @@ def test_bad_clip_box_is_named():
 
 
 def test_a_map_too_large_is_refused_by_name():
-    with pytest.raises(ValueError, match="GiB limit: use target_label"):
+    with pytest.raises(ValueError, match="GiB limit: use target_only"):
         LabelOccupancyMap(np.eye(4), [0.45, 0.30, 0.30], LabelMapConfig(voxel_size_m=0.001))
 
 
 def test_config_loads_from_yaml():
-    data = "voxel_size_m: 0.001\ntarget_label: 5\ncarve_free_space: false\n"
+    data = "voxel_size_m: 0.001\ntarget_only: true\ncarve_free_space: false\n"
     config = yaml_load_typed(schema=LabelMapConfig, data=data)
-    assert config == LabelMapConfig(voxel_size_m=0.001, target_label=5, carve_free_space=False)
-    assert config.channel_labels == (5,)
+    assert config == LabelMapConfig(voxel_size_m=0.001, target_only=True, carve_free_space=False)
+    assert config.num_channels == 1
+    label_map = LabelOccupancyMap(np.eye(4), [0.01, 0.01, 0.01], config, target_label=5)
+    assert label_map.channel_labels == (5,)
+    with pytest.raises(RuntimeError, match="track_shadows"):
+        yaml_load_typed(schema=LabelMapConfig, data="track_shadows: true\n")
 
 
 def test_grid_shape_and_memory_of_the_bin():
@@ -83,8 +106,8 @@ def test_grid_shape_and_memory_of_the_bin():
     assert VoxelGrid(np.eye(4), [0.301, 0.30, 0.45], 0.005).shape == (61, 60, 90)
     label_map = LabelOccupancyMap(np.eye(4), [0.30, 0.30, 0.45])
     assert label_map.grid.num_voxels == 324000 and label_map.num_channels == 40
-    # 40 float32 log-odds, a float32 shift, 3 uint16 counters and 40 uint16 shadow counters.
-    assert label_map.nbytes == 324000 * (40 * 4 + 4 + 3 * 2 + 40 * 2)
+    # 40 float32 log-odds, a float32 shift and 2 uint16 counters.
+    assert label_map.nbytes == 324000 * (40 * 4 + 4 + 2 * 2)
 
 
 def test_points_to_voxels_in_a_rotated_box():
@@ -139,8 +162,8 @@ def test_label_is_argmax_above_zero_else_no_label():
 
 
 def test_target_only_map_keeps_one_channel():
-    label_map = small_map(target_label=5)
-    assert label_map.labels == (5,)
+    label_map = small_map(target_only=True, target_label=5)
+    assert label_map.labels == (5,) and label_map.is_target_only and label_map.target_label == 5
     assert label_map.log_odds.shape == (16, 1)
     label_map.add_hit_log_odds(np.array([3]), np.array([[1.0]], dtype=np.float32))
     np.testing.assert_array_equal(label_map.occupied_flat_indices(5), [3])
@@ -223,8 +246,6 @@ def test_save_load_round_trips_exactly(tmp_path):
     label_map.add_hit_log_odds(voxels, rng.normal(size=(3, 40)).astype(np.float32))
     label_map.add_miss(np.array([4, 5]))
     label_map.hit_count[voxels] = 1
-    label_map.shadow_count[2, 7] = 3
-    label_map.blocked_count[2] = 4
     label_map.frames_integrated = 6
     path = tmp_path / "map.npz"
     label_map.save(path)
@@ -233,12 +254,46 @@ def test_save_load_round_trips_exactly(tmp_path):
     assert loaded.grid == label_map.grid
     assert loaded.frames_integrated == 6
     np.testing.assert_array_equal(loaded.log_odds, label_map.log_odds)
-    for name in ("hit_count", "miss_count", "blocked_count", "shadow_count"):
+    for name in ("hit_count", "miss_count"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(label_map, name))
         assert getattr(loaded, name).dtype == getattr(label_map, name).dtype
     # The internal representation round-trips too: further updates agree bit for bit.
     for each in (label_map, loaded):
         each.add_hit_log_odds(np.array([4]), np.full((1, 40), 0.25, dtype=np.float32))
+    np.testing.assert_array_equal(loaded.log_odds, label_map.log_odds)
+
+
+def test_save_load_keeps_the_target_label(tmp_path):
+    label_map = small_map(target_only=True, target_label=7)
+    label_map.add_hit_log_odds(np.array([3]), np.array([[1.5]], dtype=np.float32))
+    label_map.save(tmp_path / "target.npz")
+    loaded = LabelOccupancyMap.load(tmp_path / "target.npz")
+    assert loaded.is_target_only and loaded.target_label == 7 and loaded.labels == (7,)
+    np.testing.assert_array_equal(loaded.log_odds, label_map.log_odds)
+    full = small_map(num_labels=3)
+    full.save(tmp_path / "full.npz")
+    assert LabelOccupancyMap.load(tmp_path / "full.npz").target_label is None
+
+
+def test_load_reads_the_format_before(tmp_path):
+    # Format 1 kept the target label in the config, and shadow settings and arrays.
+    label_map = small_map(target_only=True, target_label=7)
+    label_map.add_hit_log_odds(np.array([3]), np.array([[1.5]], dtype=np.float32))
+    config = dataclasses.asdict(label_map.config)
+    del config["target_only"]
+    config.update(target_label=7, track_shadows=True, shadow_thickness_m=0.1)
+    path = tmp_path / "format1.npz"
+    np.savez_compressed(
+        path, format_version=np.array(1), config_json=np.array(json.dumps(config)),
+        X_WBox=label_map.grid.X_WBox, size_m=label_map.grid.size_m,
+        frames_integrated=np.array(2), base_log_odds=label_map.log_odds,
+        miss_shift=np.zeros(16, np.float32), hit_count=label_map.hit_count,
+        miss_count=label_map.miss_count, blocked_count=label_map.miss_count,
+        shadow_count=np.zeros((16, 1), np.uint16),
+    )
+    loaded = LabelOccupancyMap.load(path)
+    assert loaded.config == label_map.config and loaded.target_label == 7
+    assert loaded.frames_integrated == 2
     np.testing.assert_array_equal(loaded.log_odds, label_map.log_odds)
 
 

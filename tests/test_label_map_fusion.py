@@ -30,15 +30,22 @@ def _frame():
     return rendered.depth, rendered.probabilities, RigidTransform(X_WC)
 
 
+MAP_CONFIG = LabelMapConfig(voxel_size_m=0.01)
+
+
 def _config(**overrides):
-    values = dict(target_label=TARGET, dwell_s=0.25, period_s=PERIOD_S,
-                  map=LabelMapConfig(voxel_size_m=0.01))
+    values = dict(dwell_s=0.25)
     values.update(overrides)
     return LabelMapFusionConfig(**values)
 
 
+def _fusion(config, map_config=MAP_CONFIG, target_label=None):
+    return LabelMapFusion(INTRINSICS, config, map_config, period_s=PERIOD_S,
+                          target_label=target_label)
+
+
 def _fusion_context(config, V_WC=None, clip_box=CLIP_BOX, probabilities=None):
-    fusion = LabelMapFusion(INTRINSICS, config)
+    fusion = _fusion(config)
     context = fusion.CreateDefaultContext()
     depth, frame_probabilities, X_WC = _frame()
     depth_image = ImageDepth32F(INTRINSICS.width, INTRINSICS.height)
@@ -60,7 +67,6 @@ def _stats(fusion, context):
 def test_fuses_once_after_the_dwell_and_matches_the_perception_map():
     fusion, context, simulator = _fusion_context(_config())
     assert fusion.GetOutputPort("map").Eval(context) is None
-    assert np.all(np.isnan(fusion.GetOutputPort("centroid_W").Eval(context)))
     # Ticks at 0.0 .. 0.5: still from t = 0, dwell until 0.25, so 0.0, 0.1, 0.2 wait; 0.3 fuses;
     # 0.4 and 0.5 are the same still period (one frame per view).
     simulator.AdvanceTo(0.55)
@@ -71,16 +77,11 @@ def test_fuses_once_after_the_dwell_and_matches_the_perception_map():
     assert stats.still_since_s == 0.0
     fused = fusion.GetOutputPort("map").Eval(context)
     depth, probabilities, X_WC = _frame()
-    expected = LabelOccupancyMap(CLIP_BOX.X_ShelfBin, CLIP_BOX.size_m, _config().map)
+    expected = LabelOccupancyMap(CLIP_BOX.X_ShelfBin, CLIP_BOX.size_m, MAP_CONFIG)
     integrate_frame(expected, depth, probabilities, INTRINSICS, X_WC)
     np.testing.assert_array_equal(fused.log_odds, expected.log_odds)
     np.testing.assert_array_equal(fused.hit_count, expected.hit_count)
-    points = fusion.GetOutputPort("target_points_W").Eval(context)
-    np.testing.assert_array_equal(points, expected.occupied_points_W(TARGET))
-    assert len(points) > 20
-    np.testing.assert_allclose(
-        fusion.GetOutputPort("centroid_W").Eval(context), expected.centroid_W(TARGET)
-    )
+    assert len(fused.occupied_points_W(TARGET)) > 20
     assert fusion.GetOutputPort("map_revision").Eval(context)[0] == 1
     last_points = fusion.GetOutputPort("last_frame_points_W").Eval(context)
     assert len(last_points) > 0 and np.all(CLIP_BOX.contains(last_points))
@@ -150,8 +151,15 @@ def test_contexts_do_not_share_a_mutable_map():
 
 def test_bad_config_raises_naming_the_field():
     with pytest.raises(ValueError, match="dwell_s"):
-        LabelMapFusion(INTRINSICS, _config(dwell_s=-1.0))
-    with pytest.raises(ValueError, match="target_label"):
-        LabelMapFusion(INTRINSICS, _config(target_label=40))
+        _fusion(_config(dwell_s=-1.0))
     with pytest.raises(ValueError, match="max_frames_per_still"):
-        LabelMapFusion(INTRINSICS, _config(max_frames_per_still=1.5))
+        _fusion(_config(max_frames_per_still=1.5))
+    with pytest.raises(ValueError, match="max_speed_m_per_s must be > 0, got 0.0"):
+        _fusion(_config(max_speed_m_per_s=0.0))
+    with pytest.raises(ValueError, match="period_s"):
+        LabelMapFusion(INTRINSICS, _config(), MAP_CONFIG, period_s=0.0)
+
+
+def test_gating_config_messages_carry_the_scenario_field_path():
+    with pytest.raises(ValueError, match=r"^gating\.dwell_s must be >= 0, got -1\.0$"):
+        _config(dwell_s=-1.0).validate("gating")

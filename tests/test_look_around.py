@@ -2,12 +2,14 @@
 
 import numpy as np
 import pytest
+from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 
 from shelfpick.models import humanoid as humanoid_model
 from shelfpick.models.shelf import add_shelf, bin_inner_box_W, checkerboard_corners_Shelf
 from shelfpick.planning.look_around import (
+    LocalizationViewsConfig,
     LookAroundConfig,
     localization_viewpoints,
     look_around_viewpoints,
@@ -93,10 +95,53 @@ def test_bad_config_and_bin_raise(robot):
     plant, humanoid, q_standing = robot
     with pytest.raises(ValueError, match="bin_M"):
         look_around_viewpoints(plant, humanoid, q_standing, X_WSHELF, "bin_M")
-    with pytest.raises(ValueError, match="standing_heights_lowered_m has 0.3"):
+    with pytest.raises(
+        ValueError, match=r"standing_heights_lowered_m\[0\] must be in \[0, 0.2\] m, got 0.3"
+    ):
         look_around_viewpoints(
             plant, humanoid, q_standing, X_WSHELF, "bin_H",
             LookAroundConfig(standing_heights_lowered_m=[0.3]),
         )
     with pytest.raises(ValueError, match="q_standing"):
         look_around_viewpoints(plant, humanoid, q_standing[:3], X_WSHELF, "bin_H")
+
+
+def test_the_scenario_block_loads_typed_with_the_settle_time():
+    config = yaml_load_typed(
+        schema=LookAroundConfig,
+        data="""
+standing_heights_lowered_m: [0.1, 0.0]
+head_pitch_offsets_deg: [-10.0, 10.0]
+head_yaw_toward_bin: false
+settle_before_view_s: 0.5
+""",
+    )
+    assert config == LookAroundConfig([0.1, 0.0], [-10.0, 10.0], False, 0.5)
+    assert yaml_load_typed(schema=LookAroundConfig, data="{}") == LookAroundConfig()
+    with pytest.raises(RuntimeError, match="settle_s"):
+        yaml_load_typed(schema=LookAroundConfig, data="settle_s: 1.0")
+
+
+def test_validate_names_the_field_the_index_and_the_value():
+    def message(config, prefix):
+        with pytest.raises(ValueError) as info:
+            config.validate(prefix)
+        return str(info.value)
+
+    assert message(LookAroundConfig(standing_heights_lowered_m=[0.1, 0.3]), "look_around") == (
+        "look_around.standing_heights_lowered_m[1] must be in [0, 0.2] m, got 0.3"
+    )
+    assert message(LookAroundConfig(head_pitch_offsets_deg=[0.0, -61.0]), "look_around") == (
+        "look_around.head_pitch_offsets_deg[1] must be finite and within +-60 deg, got -61.0"
+    )
+    assert "look_around.standing_heights_lowered_m must not be empty, got []" in message(
+        LookAroundConfig(standing_heights_lowered_m=[]), "look_around"
+    )
+    assert "LookAroundConfig.settle_before_view_s must be finite and >= 0, got nan" in message(
+        LookAroundConfig(settle_before_view_s=float("nan")), "LookAroundConfig"
+    )
+    assert message(LocalizationViewsConfig(standing_heights_lowered_m=[-0.01]), "views") == (
+        "views.standing_heights_lowered_m[0] must be in [0, 0.2] m, got -0.01"
+    )
+    LookAroundConfig().validate()
+    LocalizationViewsConfig().validate()

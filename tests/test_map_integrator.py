@@ -36,13 +36,14 @@ def voxel(i, j, k):
 CENTER = voxel(1, 2, 2)
 
 
-def make_map(**config):
+def make_map(target_label=None, **config):
     X_WBox = np.eye(4)
     X_WBox[:3, 3] = [0.55, 0.0, 0.0]
     return LabelOccupancyMap(
         X_WBox,
         [0.10, 0.05, 0.05],
         LabelMapConfig(voxel_size_m=0.01, num_labels=NUM_LABELS, **config),
+        target_label,
     )
 
 
@@ -151,9 +152,8 @@ def test_no_return_changes_nothing(value):
     )
     assert update.points_in_box == 0
     assert np.all(label_map.log_odds == 0.0)
-    for counts in (label_map.hit_count, label_map.miss_count, label_map.blocked_count):
+    for counts in (label_map.hit_count, label_map.miss_count):
         assert not counts.any()
-    assert not label_map.shadow_count.any()
 
 
 def test_points_outside_the_clip_box_change_no_log_odds():
@@ -170,23 +170,19 @@ def test_points_outside_the_clip_box_change_no_log_odds():
     assert np.all(label_map.log_odds == 0.0)
 
 
-def test_blocked_and_shadow_bookkeeping():
-    label_map = make_map(shadow_thickness_m=0.025)
-    integrate_frame(label_map, depth_of(0.517), image_of(probabilities_of(3)), INTRINSICS, X_WC)
+def test_carving_bookkeeping():
+    label_map = make_map()
+    update = integrate_frame(
+        label_map, depth_of(0.517), image_of(probabilities_of(3)), INTRINSICS, X_WC
+    )
     column = [voxel(i, 2, 2) for i in range(10)]
     # i = 0 (0.505) is in front of 0.517 - 0.01: free. The rest is at or behind the surface.
     np.testing.assert_array_equal(label_map.miss_count[column], [1] + [0] * 9)
-    np.testing.assert_array_equal(label_map.blocked_count[column], [0] + [1] * 9)
-    # Shadowed by label 3: centers behind 0.517 by at most 0.025, i.e. 0.525 and 0.535 (the
-    # surface voxel's center 0.515 is in front of the return).
-    np.testing.assert_array_equal(
-        label_map.shadow_count[column, 3], [0, 0, 1, 1, 0, 0, 0, 0, 0, 0]
-    )
-    assert label_map.shadow_count[column][:, [0, 1, 2, 4, 5]].sum() == 0
+    assert update.voxels_carved == np.count_nonzero(label_map.miss_count)
 
 
 def test_target_only_map_uses_the_target_probability():
-    label_map = make_map(target_label=5)
+    label_map = make_map(target_only=True, target_label=5)
     row = probabilities_of(3, 0.6)
     row[5] = 0.3
     row /= row.sum()
@@ -194,8 +190,6 @@ def test_target_only_map_uses_the_target_probability():
     assert label_map.log_odds[CENTER, 0] == pytest.approx(logit(row[5]), rel=1e-5)
     integrate_frame(label_map, depth_of(0.577), image_of(row), INTRINSICS, X_WC)
     assert label_map.log_odds[CENTER, 0] == pytest.approx(max(logit(row[5]) + MISS, LO), rel=1e-5)
-    # The target was not the pixels' most probable class: no shadows for it.
-    assert not label_map.shadow_count.any()
 
 
 def test_hit_counting_can_be_left_out():
@@ -212,7 +206,7 @@ def test_frame_path_matches_registered_points_path():
     probabilities = (np.exp(logits) / np.exp(logits).sum(axis=2, keepdims=True)).astype(
         np.float32
     )
-    by_frame = make_map(carve_free_space=False, track_shadows=False)
+    by_frame = make_map(carve_free_space=False)
     integrate_frame(by_frame, depth, probabilities, INTRINSICS, X_WC)
     registered = register_frame(depth, probabilities, INTRINSICS, X_WC)
     by_points = make_map()

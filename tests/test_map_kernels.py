@@ -17,7 +17,7 @@ from shelfpick.perception.map_integrator import _voxelization_arguments, integra
 INTRINSICS = CameraIntrinsics(width=40, height=30, fx=200.0, fy=200.0, cx=19.5, cy=14.5)
 
 
-def rotated_box_map(**config):
+def rotated_box_map(target_label=None, **config):
     """A 0.2 x 0.15 x 0.1 m box 1 m in front of a camera at the origin, turned about z."""
     X_WBox = np.eye(4)
     angle = 0.3
@@ -28,7 +28,8 @@ def rotated_box_map(**config):
     ]
     X_WBox[:3, 3] = [1.0, 0.02, -0.01]
     return LabelOccupancyMap(
-        X_WBox, [0.2, 0.15, 0.1], LabelMapConfig(voxel_size_m=0.005, num_labels=4, **config)
+        X_WBox, [0.2, 0.15, 0.1], LabelMapConfig(voxel_size_m=0.005, num_labels=4, **config),
+        target_label,
     )
 
 
@@ -193,8 +194,8 @@ def test_apply_folds_the_miss_shift_and_saturates_the_hit_count():
 
 def test_target_only_map_equals_the_target_channel_of_a_full_map():
     # Both paths sum each voxel's probabilities in pixel order: the same float32 values.
-    full = rotated_box_map(carve_free_space=False, track_shadows=False)
-    target = rotated_box_map(carve_free_space=False, track_shadows=False, target_label=2)
+    full = rotated_box_map(carve_free_space=False)
+    target = rotated_box_map(carve_free_space=False, target_only=True, target_label=2)
     for seed in range(3):
         depth, probabilities, X_WC = random_frame(seed)
         integrate_frame(full, depth, probabilities, INTRINSICS, X_WC)

@@ -15,6 +15,7 @@ from shelfpick.perception.camera_model import CameraIntrinsics, SceneBox, look_a
 from shelfpick.perception.label_map import LabelMapConfig
 from shelfpick.systems.label_map_fusion import LabelMapFusion, LabelMapFusionConfig
 from shelfpick.systems.map_visualizer import MapVisualizer
+from shelfpick.systems.target_segment import TargetSegmentSystem
 
 INTRINSICS = CameraIntrinsics.from_fov_y(80, 60, np.deg2rad(45.0))
 CLIP_BOX = bin_inner_box_W("bin_H", RigidTransform())
@@ -23,16 +24,20 @@ OTHER = 9
 
 
 def _diagram(meshcat):
-    """Fusion (fed one fixed frame with a target box and a neighbor) -> visualizer."""
+    """Fusion (fed one fixed frame with a target box and a neighbor) -> target segment ->
+    visualizer."""
     builder = DiagramBuilder()
-    config = LabelMapFusionConfig(
-        target_label=TARGET, dwell_s=0.0, period_s=0.1, max_frames_per_still=0,
-        map=LabelMapConfig(voxel_size_m=0.01),
+    config = LabelMapFusionConfig(dwell_s=0.0, max_frames_per_still=0)
+    fusion = builder.AddSystem(
+        LabelMapFusion(INTRINSICS, config, LabelMapConfig(voxel_size_m=0.01), period_s=0.1)
     )
-    fusion = builder.AddSystem(LabelMapFusion(INTRINSICS, config))
+    segment = builder.AddSystem(TargetSegmentSystem(TARGET))
+    builder.Connect(fusion.GetOutputPort("map"), segment.GetInputPort("map"))
     visualizer = builder.AddSystem(MapVisualizer(meshcat, TARGET, publish_period_s=0.1))
-    for name in ("map", "centroid_W", "last_frame_points_W", "map_revision"):
+    for name in ("map", "last_frame_points_W", "map_revision"):
         builder.Connect(fusion.GetOutputPort(name), visualizer.GetInputPort(name))
+    for name in ("target_points_W", "centroid_W"):
+        builder.Connect(segment.GetOutputPort(name), visualizer.GetInputPort(name))
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     fusion_context = fusion.GetMyContextFromRoot(context)
@@ -53,12 +58,12 @@ def _diagram(meshcat):
     fusion.GetInputPort("X_WC").FixValue(fusion_context, RigidTransform(X_WC))
     fusion.GetInputPort("V_WC").FixValue(fusion_context, np.zeros(6))
     fusion.GetInputPort("clip_box").FixValue(fusion_context, CLIP_BOX)
-    return diagram, context, fusion, visualizer, boxes
+    return diagram, context, fusion, segment, visualizer, boxes
 
 
 def test_voxels_per_revision_in_meshcat_and_in_the_saved_html():
     meshcat = Meshcat()
-    diagram, context, fusion, visualizer, boxes = _diagram(meshcat)
+    diagram, context, fusion, segment, visualizer, boxes = _diagram(meshcat)
     meshcat.StartRecording(frames_per_second=10.0)
     simulator = Simulator(diagram, context)
     simulator.AdvanceTo(0.35)
@@ -76,7 +81,7 @@ def test_voxels_per_revision_in_meshcat_and_in_the_saved_html():
             assert meshcat.HasPath(f"{visualizer.revision_path(k)}/{part}"), (k, part)
     assert meshcat.HasPath(visualizer.centroid_path)
     # The centroid marker sits on the target box (seen from the front: its visible faces).
-    centroid_W = fusion.GetOutputPort("centroid_W").Eval(fusion_context)
+    centroid_W = segment.GetOutputPort("centroid_W").Eval(segment.GetMyContextFromRoot(context))
     target_center = boxes[0].X_WB.translation()
     assert np.all(np.abs(centroid_W - target_center) < [0.06, 0.05, 0.06])
 
@@ -99,7 +104,7 @@ def _saved_commands(html: str) -> bytes:
 
 def test_nothing_is_drawn_before_a_frame_is_fused():
     meshcat = Meshcat()
-    diagram, context, fusion, visualizer, _ = _diagram(meshcat)
+    diagram, context, fusion, _, visualizer, _ = _diagram(meshcat)
     fusion.GetInputPort("clip_box").FixValue(fusion.GetMyContextFromRoot(context), None)
     Simulator(diagram, context).AdvanceTo(0.25)
     assert visualizer.drawn_revision == 0

@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.math import SpatialVelocity
 
 from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.label_map import VoxelGrid
@@ -17,6 +18,8 @@ from shelfpick.scenarios.measurement import (
     points_to_mask,
     single_view_points_W,
 )
+from shelfpick.scenarios.pipeline import make_station
+from shelfpick.scenarios.schema import load_scenario
 
 SCENARIOS = Path(__file__).parents[1] / "scenarios"
 
@@ -99,47 +102,56 @@ def test_single_view_points_are_the_target_pixels_in_3d_inside_the_bin():
 
 @pytest.fixture(scope="module")
 def station_and_context():
-    from shelfpick.scenarios.schema import load_scenario
-    from shelfpick.systems.station import build_station
-
     scenario = load_scenario(SCENARIOS / "paper_dumbbell.yaml")
     scenario.camera.width, scenario.camera.height = 16, 12
-    station = build_station(scenario)
-    return station, station.diagram.CreateDefaultContext()
+    station = make_station(scenario)
+    return station, station.diagram.CreateDefaultContext(), scenario
 
 
 def test_pick_outcome_reads_the_target_in_the_tote_and_items_off_the_shelf(station_and_context):
-    station, context = station_and_context
+    station, context, scenario = station_and_context
     plant, plant_context = station.plant, station.plant_context(context)
-    outcome = measurement.pick_outcome(station, plant_context)
+    target = station.item_instance_name(scenario.target.item, scenario.target.bin)
+
+    def outcome_now(*before):
+        return measurement.pick_outcome(
+            station, plant_context, target, scenario.ordered_place, *before
+        )
+
+    outcome = outcome_now()
     assert not outcome.success and not outcome.target_in_tote and outcome.items_left_shelf == []
-    target_body = station.item_body(station.target_instance_name)
+    target_body = station.item_body(target)
     plant.SetFreeBodyPose(plant_context, target_body, RigidTransform([1.0, -0.6, 0.745]))
-    outcome = measurement.pick_outcome(station, plant_context)
+    outcome = outcome_now()
     assert outcome.success and outcome.target_in_tote and outcome.target_at_rest
-    other = next(name for name in station.items if name != station.target_instance_name)
+    other = next(name for name in station.items if name != target)
     plant.SetFreeBodyPose(plant_context, station.item_body(other), RigidTransform([0.8, 0, 0.05]))
-    outcome = measurement.pick_outcome(station, plant_context)
+    outcome = outcome_now()
     assert not outcome.success and outcome.items_left_shelf == [other]
-    truth = measurement.target_truth(station, plant_context)
+    truth = measurement.target_truth(station, plant_context, target)
     np.testing.assert_allclose(truth.p_WCenter, [1.0, -0.6, 0.745])
     np.testing.assert_allclose(truth.box_size_m, [0.155, 0.075, 0.065])
 
 
 def test_a_target_spinning_in_place_counts_as_at_rest(station_and_context):
-    from pydrake.multibody.math import SpatialVelocity
-
-    station, _ = station_and_context
+    station, _, scenario = station_and_context
     context = station.diagram.CreateDefaultContext()
     plant, plant_context = station.plant, station.plant_context(context)
-    target_body = station.item_body(station.target_instance_name)
+    target = station.item_instance_name(scenario.target.item, scenario.target.bin)
+
+    def outcome_now(*before):
+        return measurement.pick_outcome(
+            station, plant_context, target, scenario.ordered_place, *before
+        )
+
+    target_body = station.item_body(target)
     plant.SetFreeBodyPose(plant_context, target_body, RigidTransform([1.0, -0.6, 0.745]))
     # Spinning about its vertical axis 2 cm off its origin: the origin moves at 0.1 m/s.
     plant.SetFreeBodySpatialVelocity(
         plant_context, target_body, SpatialVelocity([0, 0, 5.0], [0.1, 0, 0])
     )
-    assert not measurement.pick_outcome(station, plant_context).target_at_rest
-    stayed = measurement.pick_outcome(station, plant_context, [1.0, -0.6, 0.747])
+    assert not outcome_now().target_at_rest
+    stayed = outcome_now([1.0, -0.6, 0.747])
     assert stayed.target_at_rest and stayed.success
-    moved = measurement.pick_outcome(station, plant_context, [1.0, -0.61, 0.745])
+    moved = outcome_now([1.0, -0.61, 0.745])
     assert not moved.target_at_rest

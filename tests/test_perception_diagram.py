@@ -12,6 +12,7 @@ from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.checkerboard_localization import pose_error, rendered_image_intrinsics
 from shelfpick.perception.label_map import LabelMapConfig
 from shelfpick.planning.look_around import localization_viewpoints
+from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import load_scenario_text
 from shelfpick.systems.label_map_fusion import LabelMapFusionConfig
 from shelfpick.systems.perception_diagram import (
@@ -19,20 +20,21 @@ from shelfpick.systems.perception_diagram import (
     PerceptionConfig,
     add_perception,
 )
-from shelfpick.systems.station import build_station, humanoid_desired_state
+from shelfpick.systems.station import humanoid_desired_state
 
 
 def test_station_perception_localizes_and_fuses_with_ground_truth_labels():
     scenario = load_scenario_text(small_scenario_text(settle_time_s=0.2))
-    station = build_station(scenario)
+    station = make_station(scenario)
     builder = DiagramBuilder()
     station_system = builder.AddSystem(station.diagram)
     target = item_by_name(scenario.target.item).label
     config = PerceptionConfig(
         target_bin=scenario.target.bin,
-        segmenter="ground_truth",
-        fusion=LabelMapFusionConfig(target_label=target, dwell_s=0.2,
-                                    map=LabelMapConfig(voxel_size_m=0.01)),
+        target_label=target,
+        segmenter="oracle",
+        gating=LabelMapFusionConfig(dwell_s=0.2),
+        map=LabelMapConfig(voxel_size_m=0.01),
         # The items are still falling into place: they move, the camera does not.
     )
     port = station_system.GetOutputPort
@@ -87,5 +89,9 @@ def test_station_perception_localizes_and_fuses_with_ground_truth_labels():
 def test_config_errors_name_the_field():
     with pytest.raises(ValueError, match="bin_Q"):
         PerceptionConfig(target_bin="bin_Q").validate()
-    with pytest.raises(ValueError, match="segmenter"):
-        PerceptionConfig(segmenter="oracle").validate()
+    with pytest.raises(ValueError, match="segmenter must be one of"):
+        PerceptionConfig(segmenter="ground_truth").validate()
+    with pytest.raises(ValueError, match="target_label must be in"):
+        PerceptionConfig(target_label=40).validate()
+    with pytest.raises(ValueError, match="gating.dwell_s"):
+        PerceptionConfig(gating=LabelMapFusionConfig(dwell_s=-1.0)).validate()

@@ -1,11 +1,13 @@
 """Tests of the PickingController: its modes and failure reasons alone (fixed inputs), and one
 physical pick in the station with the target's voxels fed from ground truth by the test."""
 
+import types
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
@@ -15,8 +17,10 @@ from shelfpick.models.humanoid import (
     add_humanoid,
     nominal_positions,
 )
+from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.look_around import LocalizationViewsConfig, LookAroundConfig
+from shelfpick.scenarios.schema import load_scenario
 from shelfpick.systems.picking_controller import (
     DROPPED,
     GRASP_FAILED,
@@ -26,6 +30,7 @@ from shelfpick.systems.picking_controller import (
     PickingControllerConfig,
     PickMode,
 )
+from shelfpick.systems.station import build_station
 
 STANCE = (1.15, 0.0, np.pi)
 
@@ -45,14 +50,18 @@ def dumbbell_points():
 class Alone:
     """The controller alone, every input fixed by the test."""
 
-    def __init__(self, config, points_W=None, centroid_W=None, status=None):
-        from pydrake.multibody.plant import MultibodyPlant
-
+    def __init__(self, config, points_W=None, centroid_W=None, status=None, look_around=None):
         plant = MultibodyPlant(0.0)
         humanoid = add_humanoid(plant)
         plant.Finalize()
         self.plant, self.humanoid = plant, humanoid
-        self.controller = PickingController(config, plant)
+        self.controller = PickingController(
+            config,
+            target_bin="bin_I",
+            ordered_place=OrderedPlace(),
+            look_around=look_around,
+            plant=plant,
+        )
         self.simulator = Simulator(self.controller)
         self.context = self.simulator.get_mutable_context()
         self.q = nominal_positions(plant, humanoid, STANCE)
@@ -85,9 +94,7 @@ class Alone:
 
 
 def no_look_config(**kwargs):
-    return PickingControllerConfig(
-        target_bin="bin_I", localize_shelf=False, look_around=None, **kwargs
-    )
+    return PickingControllerConfig(localize_shelf=False, **kwargs)
 
 
 def test_no_target_voxels_fails_with_target_not_found():
@@ -102,14 +109,13 @@ def test_no_target_voxels_fails_with_target_not_found():
 
 def test_no_shelf_estimate_after_the_localization_views_is_shelf_not_found():
     config = PickingControllerConfig(
-        target_bin="bin_I",
         localization_views=LocalizationViewsConfig(
             standing_heights_lowered_m=[0.1], head_pitch_offsets_deg=[-9.0, 0.0]
         ),
-        settle_before_view_s=0.1,
         capture_s=0.1,
     )
-    alone = Alone(config, status=None)
+    # The localization views settle for the look-around's time too.
+    alone = Alone(config, status=None, look_around=LookAroundConfig(settle_before_view_s=0.1))
     alone.simulator.Initialize()
     memory = alone.advance_until({PickMode.FAILED, PickMode.LOOK_AROUND}, 10.0)
     assert memory.mode == PickMode.FAILED
@@ -118,15 +124,12 @@ def test_no_shelf_estimate_after_the_localization_views_is_shelf_not_found():
 
 
 def test_look_around_visits_every_view_and_captures_each_once():
-    look = LookAroundConfig(standing_heights_lowered_m=[0.1, 0.0], head_pitch_offsets_deg=[0, 15])
-    config = PickingControllerConfig(
-        target_bin="bin_I",
-        localize_shelf=False,
-        look_around=look,
+    look = LookAroundConfig(
+        standing_heights_lowered_m=[0.1, 0.0], head_pitch_offsets_deg=[0, 15],
         settle_before_view_s=0.1,
-        capture_s=0.2,
     )
-    alone = Alone(config)
+    config = PickingControllerConfig(localize_shelf=False, capture_s=0.2)
+    alone = Alone(config, look_around=look)
     alone.simulator.Initialize()
     captured = []
     controller, context = alone.controller, alone.context
@@ -250,9 +253,6 @@ def test_without_retries_a_slip_is_dropped_at_once(planned):
 @pytest.mark.slow
 def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
     """The station's physics: contact and friction only. The TEST feeds the true voxels."""
-    from shelfpick.scenarios.schema import load_scenario
-    from shelfpick.systems.station import build_station
-
     scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "paper_dumbbell.yaml")
     scenario.camera.width, scenario.camera.height = 32, 24
     station = build_station(scenario)
@@ -261,9 +261,7 @@ def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
     place = scenario.ordered_place
     controller = builder.AddSystem(
         PickingController(
-            no_look_config(
-                p_WToteBottom_m=list(place.p_WToteBottom_m), tote_size_m=list(place.size_m)
-            )
+            no_look_config(), target_bin="bin_I", ordered_place=place, look_around=None
         )
     )
     builder.Connect(
@@ -297,3 +295,62 @@ def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
     inner_half = np.array(place.size_m[:2]) / 2 - place.wall_thickness_m
     assert np.all(np.abs(p[:2] - np.array(place.p_WToteBottom_m[:2])) < inner_half)
     assert place.p_WToteBottom_m[2] < p[2] < place.p_WToteBottom_m[2] + place.size_m[2]
+
+
+def test_a_localized_shelf_is_latched_and_gives_the_clip_box():
+    config = PickingControllerConfig(
+        localization_views=LocalizationViewsConfig(
+            standing_heights_lowered_m=[0.1], head_pitch_offsets_deg=[-9.0]
+        ),
+        capture_s=0.1,
+    )
+    status = types.SimpleNamespace(source="frame")
+    alone = Alone(config, status=status, look_around=LookAroundConfig(settle_before_view_s=0.1))
+    controller, context = alone.controller, alone.context
+    assert controller.GetOutputPort("clip_box").Eval(context) is None  # before localization
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.LOOK_AROUND, PickMode.FAILED}, 10.0)
+    assert memory.mode == PickMode.LOOK_AROUND
+    assert [entry for _, entry in memory.log] == ["shelf localized in view 0", "LOOK_AROUND"]
+    box = controller.GetOutputPort("clip_box").Eval(context)
+    expected = bin_inner_box_W("bin_I", RigidTransform())
+    np.testing.assert_array_equal(box.half_size_m, expected.half_size_m)
+    assert memory.X_WShelf.IsExactlyEqualTo(RigidTransform())
+
+
+def test_the_task_is_checked_when_the_controller_is_made():
+    config = no_look_config()
+    with pytest.raises(ValueError, match=r"target_bin must be one of bin_A, .*got 'bin_M'"):
+        PickingController(
+            config, target_bin="bin_M", ordered_place=OrderedPlace(), look_around=None
+        )
+    with pytest.raises(ValueError, match=r"look_around.settle_before_view_s .* got -1.0"):
+        PickingController(
+            config,
+            target_bin="bin_I",
+            ordered_place=OrderedPlace(),
+            look_around=LookAroundConfig(settle_before_view_s=-1.0),
+        )
+    with pytest.raises(ValueError, match=r"ordered_place.size_m must have 3 numbers"):
+        PickingController(
+            config,
+            target_bin="bin_I",
+            ordered_place=OrderedPlace(size_m=[0.3, 0.4]),
+            look_around=None,
+        )
+
+
+def test_config_errors_name_the_nested_field_and_value():
+    with pytest.raises(ValueError, match=r"PickingControllerConfig.capture_s must be >= 0, got -1"):
+        PickingControllerConfig(capture_s=-1).validate()
+    with pytest.raises(ValueError, match=r"controller.speed_fraction must be <= 1, got 1.5"):
+        PickingControllerConfig(speed_fraction=1.5).validate("controller")
+    bad_grasp = PickingControllerConfig()
+    bad_grasp.grasp.squeeze_m = -0.01
+    with pytest.raises(ValueError, match=r"PickingControllerConfig.grasp.squeeze_m .* -0.01"):
+        bad_grasp.validate()
+    bad_views = PickingControllerConfig(
+        localization_views=LocalizationViewsConfig(head_pitch_offsets_deg=[])
+    )
+    with pytest.raises(ValueError, match=r"localization_views.head_pitch_offsets_deg must not"):
+        bad_views.validate()

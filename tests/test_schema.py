@@ -96,7 +96,7 @@ def test_unknown_target_bin(tmp_path):
 
 def test_negative_voxel_size(tmp_path):
     message = _load_error(tmp_path, "  voxel_size_m: 0.005", "  voxel_size_m: -0.005")
-    assert "map.voxel_size_m must be > 0, got -0.005" in message
+    assert "map.voxel_size_m must be in [0.001, 0.01] m, got -0.005" in message
 
 
 def test_zero_camera_height(tmp_path):

@@ -19,12 +19,12 @@ from shelfpick.models.humanoid import (
 )
 from shelfpick.models.render_labels import SHELF_RENDER_LABEL
 from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import default_scenario_path, load_scenario
 from shelfpick.systems.station import (
     EXPORTED_INPUTS,
     EXPORTED_OUTPUTS,
     CatalogLabelImage,
-    build_station,
     fix_humanoid_posture,
     head_positions_looking_at,
     humanoid_desired_state,
@@ -39,14 +39,18 @@ ANGLE_TOLERANCE_RAD = np.deg2rad(0.5)
 
 
 @pytest.fixture(scope="module")
-def station():
-    scenario = load_scenario(default_scenario_path())
-    scenario.camera.width, scenario.camera.height = 320, 240
-    return build_station(scenario)
+def scenario():
+    return load_scenario(default_scenario_path())
 
 
 @pytest.fixture(scope="module")
-def settled(station):
+def station(scenario):
+    scenario.camera.width, scenario.camera.height = 320, 240
+    return make_station(scenario)
+
+
+@pytest.fixture(scope="module")
+def settled(station, scenario):
     """Holds a posture unlike the nominal one, head on the target bin, for SIMULATED_TIME_S."""
     plant = station.plant
     q_start = nominal_humanoid_positions(station)
@@ -62,7 +66,7 @@ def settled(station):
         },
         q_instance=q_start,
     )
-    p_WBin = bin_inner_box_W(station.scenario.target.bin, station.X_WShelf).X_ShelfBin.translation()
+    p_WBin = bin_inner_box_W(scenario.target.bin, station.X_WShelf).X_ShelfBin.translation()
     q_desired = head_positions_looking_at(station, q_crouched, p_WBin)
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
@@ -85,8 +89,7 @@ def test_station_exports_the_named_ports(station):
     )
 
 
-def test_station_holds_the_scenario_items_in_their_bins(station):
-    scenario = station.scenario
+def test_station_holds_the_scenario_items_in_their_bins(station, scenario):
     expected = sorted(
         (bin_name, placement.name)
         for bin_name, placements in scenario.bin_contents.items()
@@ -94,8 +97,11 @@ def test_station_holds_the_scenario_items_in_their_bins(station):
     )
     actual = sorted((station.item_bins[name], station.item_names[name]) for name in station.items)
     assert actual == expected
-    assert station.item_names[station.target_instance_name] == "cherokee_easy_tee_shirt"
-    assert station.item_bins[station.target_instance_name] == "bin_H"
+    target = station.item_instance_name("cherokee_easy_tee_shirt", "bin_H")
+    assert station.item_names[target] == "cherokee_easy_tee_shirt"
+    assert station.item_bins[target] == "bin_H"
+    with pytest.raises(KeyError, match="bin_A"):
+        station.item_instance_name("cherokee_easy_tee_shirt", "bin_A")
     # Every item starts inside its bin (sampled drop poses and the given book pose alike).
     context = station.plant.CreateDefaultContext()
     for name in station.items:
@@ -141,9 +147,9 @@ def test_items_come_to_rest_inside_their_bins(station, settled):
         assert item_speed_m_per_s(station, plant_context, name) < 0.01, name
 
 
-def test_label_image_shows_the_target_when_the_head_looks_at_its_bin(station, settled):
+def test_label_image_shows_the_target_when_the_head_looks_at_its_bin(station, scenario, settled):
     context = settled["context"]
-    target_label = item_by_name(station.scenario.target.item).label
+    target_label = item_by_name(scenario.target.item).label
     labels = station.diagram.GetOutputPort("catalog_label_image").Eval(context).data[:, :, 0]
     assert labels.shape == (240, 320)
     assert np.count_nonzero(labels == target_label) > 200

@@ -37,9 +37,9 @@ def test_tiny_training_run_lowers_the_loss_and_writes_checkpoints(tmp_path):
 
 
 def test_bad_config_names_the_field(tmp_path):
-    with pytest.raises(ValueError, match="model 'unet'"):
+    with pytest.raises(ValueError, match=r"^TrainConfig\.model must be one of .*, got 'unet'"):
         train(TrainConfig(data_dir="x", out_dir="y", model="unet"), progress=False)
-    with pytest.raises(ValueError, match="lr must be > 0"):
+    with pytest.raises(ValueError, match=r"^TrainConfig\.lr must be > 0, got 0\.0"):
         train(TrainConfig(data_dir="x", out_dir="y", lr=0.0), progress=False)
     with pytest.raises(FileNotFoundError, match="meta.json"):
         train(TrainConfig(data_dir=str(tmp_path / "none"), out_dir=str(tmp_path / "o")),

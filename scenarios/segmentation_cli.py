@@ -2,27 +2,25 @@
 
 ``scenarios/cli.py`` registers them with ``add_<name>_arguments(subparser)`` and dispatches to
 ``run_<name>(args)`` (each returns a process exit code). ``main(argv)`` runs them standalone:
-``python -m shelfpick.perception.cli_segmentation train --data ... --out ...``.
+``python -m shelfpick.scenarios.segmentation_cli train --data ... --out ...``. The work is
+perception's (:mod:`~shelfpick.perception.dataset_generation`, :mod:`~shelfpick.perception.train`,
+:mod:`~shelfpick.perception.evaluation`); this module is the command line around it.
 """
-
-from __future__ import annotations
 
 import argparse
 import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from shelfpick.models.catalog import label_names
-from shelfpick.perception.dataset import SPLITS, read_dataset_meta, split_indices
+from shelfpick.perception.dataset import SPLITS
+from shelfpick.perception.dataset_generation import GenerationConfig, generate_dataset
+from shelfpick.perception.evaluation import evaluate_checkpoint, format_metrics_table
 from shelfpick.perception.fcn import DEFAULT_WIDTH, model_names
+from shelfpick.perception.train import TrainConfig, train
 
 
 def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``dataset`` options (render a segmentation dataset with Drake)."""
-    from shelfpick.perception.dataset_generation import GenerationConfig
-
     defaults = GenerationConfig()
     parser.add_argument("--out", required=True, help="output directory (must not hold a dataset)")
     parser.add_argument("--num", type=int, required=True, help="number of images")
@@ -36,8 +34,6 @@ def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_dataset(args: argparse.Namespace) -> int:
     """Generates the dataset; prints images/s."""
-    from shelfpick.perception.dataset_generation import GenerationConfig, generate_dataset
-
     config = GenerationConfig(
         num_images=args.num, seed=args.seed, views_per_scene=args.views_per_scene,
         width=args.image_width, height=args.image_height, settle_time_s=args.settle_time_s)
@@ -49,8 +45,6 @@ def run_dataset(args: argparse.Namespace) -> int:
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``train`` options."""
-    from shelfpick.perception.train import TrainConfig
-
     defaults = TrainConfig()
     parser.add_argument("--data", required=True, nargs="+", metavar="DIR",
                         help="dataset directory; several are concatenated (their splits joined)")
@@ -82,8 +76,6 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_train(args: argparse.Namespace) -> int:
     """Trains; prints the best validation metrics and checkpoint path."""
-    from shelfpick.perception.train import TrainConfig, train
-
     config = TrainConfig(
         data_dir=args.data[0], extra_data_dirs=list(args.data[1:]), out_dir=args.out,
         model=args.model, width=args.width,
@@ -113,62 +105,6 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--flip-average", action="store_true",
                         help="average each frame's probabilities with its mirror's")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-
-
-def evaluate_checkpoint(data_dir: str | Path, checkpoint: str | Path | None = None,
-                        split: str = "val", max_images: int = 0, num_threads: int = 2,
-                        progress: bool = False, flip_average: bool = False) -> dict:
-    """Segments every image of a split with :class:`Segmenter` and measures it.
-
-    Returns:
-        ``{"pixel_accuracy", "mean_iu", "per_class_iu": {name: IU or None}, "num_images",
-        "split", "data", "checkpoint", "flip_average"}``.
-    """
-    from tqdm import tqdm
-
-    from shelfpick.perception.dataset import read_color, read_label
-    from shelfpick.perception.seg_metrics import ConfusionMatrix
-    from shelfpick.perception.segmenter import Segmenter
-
-    header = read_dataset_meta(data_dir)
-    indices = split_indices(header, split)
-    if max_images > 0:
-        indices = indices[:max_images]
-    if not indices:
-        raise ValueError(f"split {split!r} of {data_dir} is empty")
-    segmenter = Segmenter(checkpoint, num_threads=num_threads, flip_average=flip_average)
-    confusion = ConfusionMatrix(segmenter.num_classes)
-    for index in tqdm(indices, desc=f"eval {split}", disable=not progress, dynamic_ncols=True):
-        confusion.update(read_label(data_dir, index),
-                         segmenter.predict_labels(read_color(data_dir, index)))
-    names = list(header.get("label_names") or label_names())
-    per_class = confusion.per_class_iu()
-    return {
-        "pixel_accuracy": confusion.pixel_accuracy(),
-        "mean_iu": confusion.mean_iu(),
-        "per_class_iu": {names[k]: (None if np.isnan(v) else float(v))
-                         for k, v in enumerate(per_class)},
-        "num_images": len(indices),
-        "split": split,
-        "data": str(data_dir),
-        "checkpoint": str(segmenter.checkpoint_path),
-        "flip_average": flip_average,
-    }
-
-
-def format_metrics_table(metrics: dict) -> str:
-    """Returns a plain-text table of the metrics from :func:`evaluate_checkpoint`."""
-    lines = [
-        f"checkpoint : {metrics['checkpoint']}",
-        f"data       : {metrics['data']} ({metrics['split']}, {metrics['num_images']} images)",
-        f"pixel accuracy : {metrics['pixel_accuracy']:.4f}",
-        f"mean IU        : {metrics['mean_iu']:.4f}",
-        "",
-        f"{'id':>3}  {'class':<36} {'IU':>6}",
-    ]
-    for class_id, (name, iu) in enumerate(metrics["per_class_iu"].items()):
-        lines.append(f"{class_id:>3}  {name:<36} {'  -   ' if iu is None else f'{iu:6.3f}'}")
-    return "\n".join(lines)
 
 
 def run_eval(args: argparse.Namespace) -> int:

@@ -1,0 +1,57 @@
+"""Whether the hand holds the item, judged from the robot's own finger joints only.
+
+The fingers are commanded past the item's estimated faces, so a held item keeps them apart: a gap
+near zero after closing means nothing is between them, and a gap that closes further while the
+item is carried means it slipped out. A firm grip on a compliant item settles by up to about
+13 mm while it is carried, so the slip threshold lies well above that.
+"""
+
+from collections.abc import Sequence
+
+import numpy as np
+
+
+def finger_gap_m(q: np.ndarray, finger_indices: Sequence[int]) -> float:
+    """Returns the gap between the pads: the sum of the fingers' openings in ``q``."""
+    return float(sum(q[index] for index in finger_indices))
+
+
+def empty_grip_detail(gap_m: float, empty_gap_m: float) -> str:
+    """Returns why the closed fingers hold nothing ("" when they hold something).
+
+    Args:
+        gap_m: The finger gap after closing.
+        empty_gap_m: A gap below this means nothing is between the fingers.
+    """
+    if gap_m < empty_gap_m:
+        return f"the fingers closed to a {gap_m * 1000:.1f} mm gap: nothing between them"
+    return ""
+
+
+def slip_detail(
+    gap_m: float, grip_gap_m: float, drop_gap_m: float, empty_gap_m: float, during: str
+) -> str:
+    """Returns how the item slipped out while carried ("" while the grip holds).
+
+    Args:
+        gap_m: The finger gap now.
+        grip_gap_m: The gap when the grip was judged.
+        drop_gap_m: The gap closing by more than this is a slip.
+        empty_gap_m: A gap below this is a slip however it began.
+        during: Names the motion (e.g. ``"LIFT"``) in the detail.
+    """
+    if gap_m < grip_gap_m - drop_gap_m or gap_m < empty_gap_m:
+        return (
+            f"the finger gap closed from {grip_gap_m * 1000:.1f} to {gap_m * 1000:.1f} mm "
+            f"during {during}"
+        )
+    return ""
+
+
+def after_retries_detail(first_slip_detail: str, retries_used: int, detail: str) -> str:
+    """Returns the failure detail of a pick that slipped and was grasped again: the first slip,
+    then what ended it."""
+    return f"{first_slip_detail}; after {retries_used} retry grasp(s) {detail}"
+
+
+__all__ = ["after_retries_detail", "empty_grip_detail", "finger_gap_m", "slip_detail"]

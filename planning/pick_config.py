@@ -1,0 +1,89 @@
+"""The PickingController's settings: the robot's own numbers for a pick (the task, i.e. the bin,
+the ordered place and the look-around, is given to the controller itself).
+
+Plain data, apart from the LeafSystem so the controller module stays short; import it from
+``shelfpick.systems.picking_controller``, which re-exports it. (No ``from __future__ import
+annotations``: ``yaml_load_typed`` needs real field types.)
+"""
+
+import dataclasses
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from shelfpick.planning.grasp import GraspConfig
+from shelfpick.planning.look_around import LocalizationViewsConfig
+from shelfpick.planning.reach import ReachConfig
+
+
+@dataclasses.dataclass
+class PickingControllerConfig:
+    """The robot's settings for a pick (the task itself is given to the controller).
+
+    Attributes:
+        X_WShelf_prior: The nominal shelf layout, only to aim the localization views.
+        localize_shelf: Look at the checkerboard first; when False the ``X_WShelf`` input is used
+            as is (a test harness or a fixed shelf).
+        localization_views: Where the localization looks.
+        capture_s: How long each view is captured.
+        speed_fraction: The fraction of the joint velocity limits trajectories use.
+        close_s: Time to close the fingers.
+        grip_check_s: Hold after closing before the grip is judged.
+        release_s: Time to open the fingers over the tote, and wait.
+        empty_gap_m: A finger gap (both fingers) below this after closing means nothing is held.
+        drop_gap_m: The gap closing this much while carrying means the item slipped out (a
+            compliant item settles in a firm grip by up to ~13 mm).
+        drop_retries: How many times an item that slipped out while lifting or retracting (so it
+            fell back into its bin) is grasped again from the same plan before the pick fails as
+            ``dropped``. A slip on the way to the tote is ``dropped`` at once: the item is no
+            longer where the plan grasps.
+        update_period_s: The state machine's period.
+        grasp: Grasp decision numbers.
+        reach: Reach IK numbers.
+    """
+
+    X_WShelf_prior: RigidTransform = dataclasses.field(default_factory=RigidTransform)
+    localize_shelf: bool = True
+    localization_views: LocalizationViewsConfig = dataclasses.field(
+        default_factory=LocalizationViewsConfig
+    )
+    capture_s: float = 0.4
+    speed_fraction: float = 0.4
+    close_s: float = 0.8
+    grip_check_s: float = 0.4
+    release_s: float = 1.0
+    empty_gap_m: float = 0.008
+    drop_gap_m: float = 0.025
+    drop_retries: int = 1
+    update_period_s: float = 0.01
+    grasp: GraspConfig = dataclasses.field(default_factory=GraspConfig)
+    reach: ReachConfig = dataclasses.field(default_factory=ReachConfig)
+
+    def validate(self, prefix: str = "PickingControllerConfig") -> None:
+        """Raises ValueError naming the first bad field and its value.
+
+        Args:
+            prefix: How the message names this config.
+        """
+        for name in ("capture_s", "close_s", "grip_check_s", "release_s", "empty_gap_m",
+                     "drop_gap_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{prefix}.{name} must be >= 0, got {value!r}")
+        for name in ("speed_fraction", "update_period_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{prefix}.{name} must be > 0, got {value!r}")
+        retries = self.drop_retries
+        if isinstance(retries, bool) or int(retries) != retries or retries < 0:
+            raise ValueError(
+                f"{prefix}.drop_retries must be an integer >= 0, got {self.drop_retries!r}"
+            )
+        if self.speed_fraction > 1:
+            raise ValueError(f"{prefix}.speed_fraction must be <= 1, got {self.speed_fraction!r}")
+        self.localization_views.validate(f"{prefix}.localization_views")
+        self.grasp.validate(f"{prefix}.grasp")
+        self.reach.validate(f"{prefix}.reach")
+
+
+__all__ = ["PickingControllerConfig"]

@@ -1,0 +1,170 @@
+"""The pick's plan as plain functions: from the target's voxels, the estimated shelf, the bin, the
+ordered place and the robot's posture to the joint-space waypoints of every phase.
+
+:func:`plan_pick` decides the grasp and solves the reach IK once (a :class:`ReachPlan`: the
+postures, and in ``plan.grasp`` the gripper targets ``finger_open_m`` / ``finger_closed_m``). The
+``*_waypoints`` functions then lay out each phase's joint-space path from the posture the robot is
+commanded to when the phase begins; ``PickingController`` turns them into trajectories.
+
+Postures are the humanoid's positions in instance order; ``base_indices`` are the positions of its
+planar base joints (``BASE_JOINTS``: x, y, yaw) in that order.
+"""
+
+from collections.abc import Sequence
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.planning.grasp import (
+    GraspConfig,
+    GraspDecisionError,
+    decide_grasp,
+    place_tool_position_W,
+)
+from shelfpick.planning.reach import (
+    REACH_INFEASIBLE,
+    ReachConfig,
+    ReachPlan,
+    ReachPlanError,
+    build_planning_model,
+    plan_reach,
+)
+
+
+def target_points_array(target_points_W) -> np.ndarray:
+    """Returns the target's voxel centers as a float array (``None``: no points, shape (0, 3))."""
+    if target_points_W is None:
+        return np.zeros((0, 3))
+    return np.asarray(target_points_W, dtype=float)
+
+
+def missing_target_detail(target_points_W: np.ndarray, centroid_W: np.ndarray) -> str:
+    """Returns why the target cannot be reached for ("" when it can): no voxels, or no centroid.
+
+    Args:
+        target_points_W: As from :func:`target_points_array`.
+        centroid_W: (3,) the voxels' centroid, NaN when the map has none.
+    """
+    points_W = np.asarray(target_points_W)
+    if points_W.ndim != 2 or len(points_W) == 0 or not np.all(np.isfinite(centroid_W)):
+        return f"the map holds {len(points_W) if points_W.ndim == 2 else 0} target voxels"
+    return ""
+
+
+def base_pose_W(q: np.ndarray, base_indices: Sequence[int]) -> RigidTransform:
+    """Returns X_WBase, the robot's planar base pose, from its positions ``q``."""
+    x, y, yaw = (q[index] for index in base_indices)
+    return RigidTransform(RollPitchYaw(0.0, 0.0, yaw), [x, y, 0.0])
+
+
+def plan_pick(
+    target_points_W: np.ndarray,
+    centroid_W: np.ndarray,
+    X_WShelf: RigidTransform,
+    bin_name: str,
+    ordered_place: OrderedPlace,
+    q_now: np.ndarray,
+    base_indices: Sequence[int],
+    grasp_config: GraspConfig | None = None,
+    reach_config: ReachConfig | None = None,
+) -> ReachPlan:
+    """Decides the grasp and plans the reach, the lift, the retract and the place.
+
+    Args:
+        target_points_W: (N, 3) centers of the target's occupied voxels (N > 0).
+        centroid_W: (3,) their centroid.
+        X_WShelf: The estimated shelf pose (the IK's planning model welds the shelf there).
+        bin_name: The target's bin.
+        ordered_place: The tote the item goes to.
+        q_now: The robot's commanded posture now (where the look-around left it); the head
+            stays put.
+        base_indices: Positions of the base joints in ``q_now``.
+        grasp_config: Grasp decision numbers.
+        reach_config: Reach IK numbers.
+
+    Raises:
+        ReachPlanError: ``reach_infeasible`` when no grasp fits the item or a posture has no IK
+            solution; the detail says which.
+        ValueError: for malformed input.
+    """
+    grasp_config = grasp_config or GraspConfig()
+    try:
+        grasp = decide_grasp(
+            target_points_W,
+            centroid_W,
+            X_WShelf,
+            bin_name,
+            base_pose_W(q_now, base_indices),
+            grasp_config,
+        )
+    except GraspDecisionError as error:
+        raise ReachPlanError(REACH_INFEASIBLE, str(error)) from error
+    model = build_planning_model(X_WShelf)
+    p_WToolPlace = place_tool_position_W(
+        np.asarray(ordered_place.p_WToteBottom_m),
+        np.asarray(ordered_place.size_m),
+        grasp,
+        grasp_config,
+    )
+    return plan_reach(model, q_now, grasp, p_WToolPlace, reach_config)
+
+
+def with_base_of(
+    q: np.ndarray, q_base_from: np.ndarray, base_indices: Sequence[int]
+) -> np.ndarray:
+    """Returns a copy of ``q`` with the base joints of ``q_base_from``."""
+    q = np.array(q)
+    for index in base_indices:
+        q[index] = q_base_from[index]
+    return q
+
+
+def approach_waypoints(
+    plan: ReachPlan, q_now: np.ndarray, base_indices: Sequence[int]
+) -> list[np.ndarray]:
+    """From where the robot stands to the grasp: the arm is raised (base still) before stepping
+    toward the shelf, so the hand never sweeps into it; then pre-grasp, into the bin, grasp."""
+    q_raise = with_base_of(plan.q_pregrasp, q_now, base_indices)
+    return [q_now, q_raise, plan.q_pregrasp, *plan.q_approach, plan.q_grasp]
+
+
+def lift_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:
+    """From the grasp straight up inside the bin."""
+    return [q_now, plan.q_lift]
+
+
+def retract_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:
+    """Out of the bin back along the way in, to the pre-grasp posture outside it."""
+    return [q_now, *reversed(plan.q_approach[:-1]), plan.q_retract]
+
+
+def carry_waypoints(
+    plan: ReachPlan, q_now: np.ndarray, base_indices: Sequence[int]
+) -> list[np.ndarray]:
+    """To the tote: first step back to the place's stance with the arm as it left the bin, then
+    swing the arm over the tote."""
+    q_step_back = with_base_of(plan.q_retract, plan.q_place, base_indices)
+    return [q_now, q_step_back, plan.q_place]
+
+
+def regrasp_waypoints(plan: ReachPlan, q_now: np.ndarray, from_lift: bool) -> list[np.ndarray]:
+    """Back to the grasp of the same plan after the item slipped out into its bin: straight back
+    down while lifting (``from_lift``), else (retracting) back in along the way out."""
+    if from_lift:
+        return [q_now, plan.q_grasp]
+    return [q_now, *plan.q_approach, plan.q_grasp]
+
+
+__all__ = [
+    "approach_waypoints",
+    "base_pose_W",
+    "carry_waypoints",
+    "lift_waypoints",
+    "missing_target_detail",
+    "plan_pick",
+    "regrasp_waypoints",
+    "retract_waypoints",
+    "target_points_array",
+    "with_base_of",
+]
