@@ -53,10 +53,10 @@ def evaluate_checkpoint(
     segmenter = Segmenter(checkpoint, num_threads=num_threads, flip_average=flip_average)
     confusion = ConfusionMatrix(segmenter.num_classes)
     with Progress(len(indices), f"eval {split}", unit="images", enabled=progress) as bar:
-        for index in indices:
+        for count, index in enumerate(indices, start=1):
             confusion.update(read_label(data_dir, index),
                              segmenter.predict_labels(read_color(data_dir, index)))
-            bar.update(1)
+            bar.set(count)
     names = list(header.get("label_names") or label_names())
     per_class = confusion.per_class_iu()
     return {

@@ -1,6 +1,6 @@
 """3D segmentation measures of a label map against ground truth (measurement code only).
 
-All measures compare sets of voxels of one :class:`~shelfpick.perception.label_map.VoxelGrid`:
+All measures compare sets of voxels of one :class:`~shelfpick.perception.voxel_grid.VoxelGrid`:
 
 * Box IU (the paper's): ``V_tp / (V_tp + V_fp + V_fn)`` between a label's occupied voxels and
   the voxels whose centers lie in the ground-truth oriented bounding box.
@@ -19,7 +19,8 @@ from collections.abc import Callable
 import numpy as np
 
 from shelfpick.perception.camera_model import as_pose_matrix, invert_pose
-from shelfpick.perception.label_map import LabelOccupancyMap, VoxelGrid
+from shelfpick.perception.label_map import LabelOccupancyMap
+from shelfpick.perception.voxel_grid import VoxelGrid
 
 
 @dataclasses.dataclass(frozen=True)

@@ -372,7 +372,7 @@ class _TrainingRun:
             current_lr = learning_rate(
                 config, training_progress(config, self.iteration, self._elapsed_s()))
             loss_value = self._step(rgb, label, current_lr)
-            bar.update(1)
+            bar.set(self.iteration)
             bar.set_postfix(loss=f"{loss_value:.3f}")
             out_of_time = config.max_wall_s > 0 and self._elapsed_s() >= config.max_wall_s
             stop = self.iteration >= config.iters or out_of_time

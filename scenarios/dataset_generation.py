@@ -65,10 +65,9 @@ def generate_dataset(out_dir: str | Path, config: GenerationConfig, progress: bo
     bar = tqdm(total=config.num_images, desc="dataset", disable=not progress, dynamic_ncols=True)
     for scene_index in range(num_scenes):
         num_views = min(config.views_per_scene, config.num_images - index)
-        outside = _write_scene(writer, config, scene_index, index, num_views, face_x_W)
+        outside = _write_scene(writer, config, scene_index, index, num_views, face_x_W, bar)
         outside_total += len(outside)
         index += num_views
-        bar.update(num_views)
     bar.close()
     writer.finalize()
     wall = time.monotonic() - start
@@ -77,7 +76,7 @@ def generate_dataset(out_dir: str | Path, config: GenerationConfig, progress: bo
 
 
 def _write_scene(writer: DatasetWriter, config: GenerationConfig, scene_index: int,
-                 first_index: int, num_views: int, face_x_W: float) -> list[str]:
+                 first_index: int, num_views: int, face_x_W: float, bar: tqdm) -> list[str]:
     """Renders and writes one scene's ``num_views`` samples; returns the items that left a bin."""
     rng = np.random.default_rng([config.seed, scene_index])
     contents, drop_poses = sample_scene(rng, config)
@@ -101,6 +100,7 @@ def _write_scene(writer: DatasetWriter, config: GenerationConfig, scene_index: i
             "X_WC": X_WC,
             "X_WShelf": np.eye(4).tolist(),
         })
+        bar.update(1)
     return outside
 
 

@@ -32,7 +32,7 @@ from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.perception import metrics3d
 from shelfpick.perception.camera_model import depth_image_to_points_W, points_in_box_mask
-from shelfpick.perception.label_map import VoxelGrid
+from shelfpick.perception.voxel_grid import VoxelGrid
 from shelfpick.systems.picking_controller import PickMode
 
 REST_SPEED_M_PER_S = 0.05

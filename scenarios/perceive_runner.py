@@ -6,7 +6,7 @@ drive::
 
     LcmInterfaceSystem (memq://) <- LcmLogPlayer (the log, by utime)
     lcm camera source (systems.camera_source.add_camera_source: image and joint-state
-        subscribers, the image decoder, the camera kinematics)
+        subscribers, LcmImageArrayDecoder, CameraKinematics)
       └─► perception (systems.perception_diagram.add_perception, the same config as the pick:
           scenarios.pipeline.perception_config_for), with the pick's target segment
 

@@ -3,7 +3,7 @@
 ``scenarios/cli.py`` registers them with ``add_<name>_arguments(subparser)`` and dispatches to
 ``run_<name>(args)`` (each returns a process exit code). ``main(argv)`` runs them standalone:
 ``python -m shelfpick.scenarios.segmentation_cli train --data ... --out ...``. The work is
-perception's (:mod:`~shelfpick.perception.dataset_generation`, :mod:`~shelfpick.perception.train`,
+perception's (:mod:`~shelfpick.scenarios.dataset_generation`, :mod:`~shelfpick.perception.train`,
 :mod:`~shelfpick.perception.evaluation`); this module is the command line around it.
 """
 
@@ -13,10 +13,11 @@ import sys
 from pathlib import Path
 
 from shelfpick.perception.dataset import SPLITS
-from shelfpick.perception.dataset_generation import GenerationConfig, generate_dataset
+from shelfpick.perception.dataset_sampling import GenerationConfig
 from shelfpick.perception.evaluation import evaluate_checkpoint, format_metrics_table
 from shelfpick.perception.fcn import DEFAULT_WIDTH, model_names
 from shelfpick.perception.train import TrainConfig, train
+from shelfpick.scenarios.dataset_generation import generate_dataset
 
 
 def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:

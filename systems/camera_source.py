@@ -209,6 +209,20 @@ def add_camera_source(
         ValueError: a bad config, or a source the arguments cannot build (naming which).
         FileNotFoundError: ``replay`` of a missing log file.
     """
+    _check_arguments(builder, config, station, with_label_image, prefix)
+    if config.kind == "sim":
+        return _add_sim_source(builder, camera, station, with_label_image)
+    if config.kind == "replay":
+        lcm = lcm if lcm is not None else DrakeLcm("memq://")
+        player = LcmLogPlayer(config.log_file, lcm, config)
+        source = _add_lcm_source(builder, config, camera, lcm, None, robot)
+        return dataclasses.replace(source, kind="replay", player=player)
+    lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
+    return _add_lcm_source(builder, config, camera, lcm, station, robot)
+
+
+def _check_arguments(builder: DiagramBuilder, config: CameraSourceConfig,
+                     station: "Station | None", with_label_image: bool, prefix: str) -> None:
     config.validate(prefix)
     if with_label_image and config.kind != "sim":
         raise ValueError(
@@ -217,22 +231,13 @@ def add_camera_source(
         )
     if station is not None and station.diagram not in builder.GetSystems():
         raise ValueError("add_camera_source: add station.diagram to the builder first")
-    if config.kind == "sim":
-        if station is None:
-            raise ValueError(f"{prefix}.kind 'sim' needs the station (station=...)")
-        return _add_sim_source(builder, camera, station, with_label_image)
-    if config.kind == "replay":
-        if station is not None:
-            raise ValueError(
-                f"{prefix}.kind 'replay' is for `shelfpick perceive --lcm-log` (the log's "
-                "recorded robot state), not a simulated station: use 'sim' or 'lcm'"
-            )
-        lcm = lcm if lcm is not None else DrakeLcm("memq://")
-        player = LcmLogPlayer(config.log_file, lcm, config)
-        source = _add_lcm_source(builder, config, camera, lcm, None, robot)
-        return dataclasses.replace(source, kind="replay", player=player)
-    lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
-    return _add_lcm_source(builder, config, camera, lcm, station, robot)
+    if config.kind == "sim" and station is None:
+        raise ValueError(f"{prefix}.kind 'sim' needs the station (station=...)")
+    if config.kind == "replay" and station is not None:
+        raise ValueError(
+            f"{prefix}.kind 'replay' is for `shelfpick perceive --lcm-log` (the log's "
+            "recorded robot state), not a simulated station: use 'sim' or 'lcm'"
+        )
 
 
 def _add_station_kinematics(builder: DiagramBuilder, camera: CameraConfig,

@@ -123,6 +123,7 @@ class SceneRenderer:
                            zip(names, drop_poses[bin_name], strict=True)]
                 for bin_name, names in contents.items()},
             floor=False,
+            add_renderer_after_finalize=True,
         )
         self.plant, self.scene_graph = self.world.plant, self.world.scene_graph
         self.sensor, self.label_camera = _add_free_camera(builder, self.scene_graph, config)

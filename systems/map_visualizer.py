@@ -37,7 +37,8 @@ from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import Context, LeafSystem
 
-from shelfpick.perception.label_map import NO_LABEL, label_palette_rgb
+from shelfpick.models.catalog import label_palette_rgb
+from shelfpick.perception.label_map import NO_LABEL
 
 _LAST_FRAME_RGB = (40, 200, 220)
 _TARGET_RGB = (255, 60, 20)

@@ -2,9 +2,9 @@
 
 ``add_perception(builder, source, intrinsics, config)`` wires the perception systems to any camera
 source exposing the station's port names (``color_image``, ``depth_image``, ``X_WC``) plus a way to
-get the camera's velocity: a ``V_WC`` port, or the plant state (``plant_state``: the whole plant's
-``[q; v]``, e.g. the station's exported port), or the plant itself (its body poses/velocities
-ports, when the plant is in the same builder)::
+get the camera's velocity: a ``V_WC`` port (every source of ``systems.camera_source`` has one),
+or the plant's state (``plant_state``, or the plant's own state port when the plant is in the same
+builder)::
 
     source (RgbdSensor | driver | replay)
       -> [RgbdTimingModel]  (optional: depth one frame older than color, as on the real sensor)

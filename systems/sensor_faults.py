@@ -50,6 +50,7 @@ from shelfpick.perception.sensor_noise import (
     frame_rng,
     offset_camera_pose,
 )
+from shelfpick.systems.camera_timing import copy_image
 
 
 def missing_depth_labels(include_dark: bool = False) -> tuple[int, ...]:
@@ -185,10 +186,10 @@ class SensorFaults(LeafSystem):
 
     def _deliver(self, context: Context, index: int, previous: _Delivered) -> _Delivered:
         config = self._config
-        color = _copy_image(self._color_in.Eval(context))
+        color = copy_image(self._color_in.Eval(context))
         depth_in = self._depth_in.Eval(context)
-        label = None if self._label_in is None else _copy_image(self._label_in.Eval(context))
-        depth = _copy_image(depth_in)
+        label = None if self._label_in is None else copy_image(self._label_in.Eval(context))
+        depth = copy_image(depth_in)
         if depth.size():
             values = np.asarray(depth_in.data)[:, :, 0]
             if config.depth_noise_k_per_m > 0:
@@ -220,13 +221,6 @@ class SensorFaults(LeafSystem):
             frames_delivered=previous.frames_delivered + 1,
             frames_dropped=previous.frames_dropped,
         )
-
-
-def _copy_image(image):
-    copy = type(image)(image.width(), image.height())
-    if image.width() and image.height():
-        copy.mutable_data[:] = image.data
-    return copy
 
 
 def add_sensor_faults(

@@ -6,6 +6,8 @@ SceneGraph (shelf welded at ``X_WShelf``, the items in their bins, the humanoid,
 ordered-place tote),
 a VTK renderer, the humanoid's head RGB-D camera (an ``RgbdSensor`` on the head camera frame) and,
 when a Meshcat is given, a ``MeshcatVisualizer``.
+The world itself (plant, renderer, shelf, items, humanoid, floor, tote) is added by
+:func:`shelfpick.systems.world.add_world`, which the dataset renderer shares.
 
 Exported ports (the same names a hardware station would use):
 

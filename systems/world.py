@@ -88,15 +88,15 @@ def add_world(
     robot: RobotStance | None = None,
     ordered_place: OrderedPlace | None = None,
     floor: bool = True,
+    add_renderer_after_finalize: bool = False,
 ) -> World:
     """Adds the simulated world to ``builder`` and finalizes its plant.
 
-    The world is the MultibodyPlant + SceneGraph with ``render_engine`` (added before any geometry,
-    so every perception geometry lands in it), the shelf welded at ``X_WShelf``, optionally the
-    humanoid in its nominal posture, the items at their default poses, optionally the floor and
-    the tote, and the render labels of :func:`assign_render_labels`. Model instances are added in
-    that order (shelf, humanoid, items by sorted bin), which fixes body indices and so the
-    simulation: callers that must reproduce a run must not reorder them.
+    The world is the MultibodyPlant + SceneGraph with ``render_engine``, the shelf welded at
+    ``X_WShelf``, optionally the humanoid in its nominal posture, the items at their default poses,
+    optionally the floor and the tote, and the render labels of :func:`assign_render_labels`.
+    Model instances are added in that order (shelf, humanoid, items by sorted bin), which fixes
+    body indices and so the simulation: callers that must reproduce a run must not reorder them.
 
     Args:
         builder: The DiagramBuilder to add the plant and scene graph to.
@@ -108,12 +108,16 @@ def add_world(
         robot: Where the humanoid stands; None leaves the humanoid out.
         ordered_place: The tote; None leaves it out.
         floor: Whether to add the floor (a box whose top face is z = 0).
+        add_renderer_after_finalize: Add ``render_engine`` after ``plant.Finalize()``, not first.
+            Coplanar shelf faces z-fight, and the winner depends on the order geometries reach
+            the engine: the dataset renderer adds it late, as it always did, to keep its images.
 
     Returns:
         The World.
     """
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
-    scene_graph.AddRenderer(renderer_name, render_engine)
+    if not add_renderer_after_finalize:
+        scene_graph.AddRenderer(renderer_name, render_engine)
 
     shelf = add_shelf(plant, X_WShelf)
     humanoid = humanoid_model.add_humanoid(plant) if robot is not None else None
@@ -127,6 +131,8 @@ def add_world(
         plant.SetDefaultFloatingBaseBodyPose(body, X_WItem)
 
     plant.Finalize()
+    if add_renderer_after_finalize:
+        scene_graph.AddRenderer(renderer_name, render_engine)
     if humanoid is not None:
         plant.SetDefaultPositions(
             humanoid,

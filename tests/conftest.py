@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from shelfpick.scenarios.schema import default_scenario_path
+
 
 def _shelfpick_command() -> list[str]:
     """Returns the argv prefix that runs the ``shelfpick`` console script of this interpreter."""
@@ -17,8 +19,6 @@ def _shelfpick_command() -> list[str]:
 
 def small_scenario_text(settle_time_s: float = 0.4, width: int = 320, height: int = 240) -> str:
     """Returns the default scenario with a small camera and a short settle."""
-    from shelfpick.scenarios.schema import default_scenario_path
-
     text = default_scenario_path().read_text()
     replacements = {
         "  width: 640": f"  width: {width}",

@@ -6,16 +6,15 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from shelfpick.models.shelf import CHECKERBOARD, STRIP_BOARDS
 from shelfpick.perception.camera_model import CameraIntrinsics
+from shelfpick.perception.checkerboard_detection import detect_corners, to_gray
 from shelfpick.perception.checkerboard_localization import (
     RENDERED_PIXEL_OFFSET_PX,
     CheckerboardLocalizerConfig,
     board_points_Board,
     detect_boards,
-    detect_corners,
     localize_shelf,
     pose_error,
     rendered_image_intrinsics,
-    to_gray,
 )
 
 INTRINSICS = CameraIntrinsics.from_fov_y(320, 240, np.deg2rad(45.0))
@@ -153,6 +152,19 @@ def test_bad_inputs_name_the_problem():
             rgba, None, INTRINSICS, RigidTransform(),
             CheckerboardLocalizerConfig(max_reprojection_error_px=-1.0),
         )
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("subpixel_window_px", 0), ("plane_inlier_m", 0.0), ("min_depth_points", 2),
+     ("polygon_shrink_px", -1.0), ("min_depth_m", -0.1), ("max_depth_m", 0.05),
+     ("plate_brightness_fraction", 1.5)],
+)
+def test_bad_config_fields_are_named_with_their_value(field, value):
+    with pytest.raises(ValueError, match=rf"^CheckerboardLocalizerConfig\.{field} must .*, got "):
+        CheckerboardLocalizerConfig(**{field: value}).validate()
+    with pytest.raises(ValueError, match=rf"^Scenario\.localizer\.{field} must"):
+        CheckerboardLocalizerConfig(**{field: value}).validate(prefix="Scenario.localizer")
 
 
 def test_rendered_image_intrinsics_shift_the_principal_point_only():

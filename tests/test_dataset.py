@@ -16,6 +16,8 @@ from shelfpick.perception.dataset import (
     split_indices,
     write_toy_dataset,
 )
+from shelfpick.perception.dataset_sampling import GenerationConfig
+from shelfpick.scenarios.dataset_generation import generate_dataset
 
 INTRINSICS = {"fx": 50.0, "fy": 50.0, "cx": 15.5, "cy": 11.5}
 
@@ -105,8 +107,6 @@ def test_torch_dataset_items_and_augmentation(tmp_path):
 
 
 def test_generation_is_deterministic_and_labels_hold_the_placed_items(tmp_path):
-    from shelfpick.perception.dataset_generation import GenerationConfig, generate_dataset
-
     config = GenerationConfig(num_images=2, seed=11, views_per_scene=2, width=160, height=120,
                               settle_time_s=0.3)
     for name in ("a", "b"):

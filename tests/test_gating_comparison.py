@@ -77,6 +77,41 @@ def _build(map_config, target_label, gated_config, ungated_config, move_s=MOVE_S
     scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
     plant = MultibodyPlant(0.0)
     plant.RegisterAsSourceForSceneGraph(scene_graph)
+    humanoid, X_WItem, half = _add_scene(plant, scene_graph, target_item, neighbors)
+    trajectory = _look_around_trajectory(plant, humanoid, move_s, pan_offsets_rad)
+    source = builder.AddSystem(TrajectorySource(trajectory, output_derivative_order=1))
+    to_pose = builder.AddSystem(MultibodyPositionToGeometryPose(plant, input_multibody_state=True))
+    builder.Connect(source.get_output_port(), to_pose.get_input_port())
+    builder.Connect(
+        to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id())
+    )
+    camera_frame = plant.GetFrameByName(humanoid_model.CAMERA_FRAME, humanoid)
+    timing, probabilities, intrinsics = _add_camera(
+        builder, scene_graph, plant, camera_frame, lag_frames
+    )
+    velocity = builder.AddSystem(CameraKinematics(plant, camera_frame))
+    builder.Connect(source.get_output_port(), velocity.GetInputPort("state"))
+    fusions = []
+    for config in (gated_config, ungated_config):
+        fusion = builder.AddSystem(
+            LabelMapFusion(intrinsics, config, map_config, target_label=target_label)
+        )
+        builder.Connect(timing.GetOutputPort("depth_image"), fusion.GetInputPort("depth_image"))
+        builder.Connect(probabilities.get_output_port(), fusion.GetInputPort("probabilities"))
+        builder.Connect(timing.GetOutputPort("X_WC"), fusion.GetInputPort("X_WC"))
+        builder.Connect(velocity.GetOutputPort("V_WC"), fusion.GetInputPort("V_WC"))
+        fusions.append(fusion)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    bin_box = bin_inner_box_W(TARGET_BIN, X_WSHELF)
+    for fusion in fusions:
+        fusion.GetInputPort("clip_box").FixValue(fusion.GetMyContextFromRoot(context), bin_box)
+    end_time = trajectory.end_time() + 0.01
+    return diagram, context, fusions, X_WItem, 2 * half, end_time
+
+
+def _add_scene(plant, scene_graph, target_item, neighbors):
+    """Shelf, humanoid, the target and its neighbors welded in the bin; finalizes the plant."""
     shelf = add_shelf(plant, X_WSHELF)
     humanoid = humanoid_model.add_humanoid(plant)
     item = add_item(plant, target_item)
@@ -100,8 +135,11 @@ def _build(map_config, target_label, gated_config, ungated_config, move_s=MOVE_S
     plant.Finalize()
     assign_render_labels(plant, scene_graph, item_labels,
                          robot_instances=(humanoid,), shelf_instances=(shelf,))
+    return humanoid, X_WItem, half
 
-    # Three look-around views (one height) joined by quick head motions.
+
+def _look_around_trajectory(plant, humanoid, move_s, pan_offsets_rad):
+    """Three look-around views (one height) joined by quick head motions."""
     q_standing = humanoid_model.nominal_positions(plant, humanoid, (1.15, 0.0, np.pi))
     views = look_around_viewpoints(
         plant, humanoid, q_standing, X_WSHELF, TARGET_BIN,
@@ -120,17 +158,13 @@ def _build(map_config, target_label, gated_config, ungated_config, move_s=MOVE_S
         start = index * (STILL_S + move_s)
         times += [start, start + STILL_S]
         knots += [q_full, q_full]
-    trajectory = PiecewisePolynomial.CubicShapePreserving(times, np.array(knots).T, True)
-    source = builder.AddSystem(TrajectorySource(trajectory, output_derivative_order=1))
-    to_pose = builder.AddSystem(MultibodyPositionToGeometryPose(plant, input_multibody_state=True))
-    builder.Connect(source.get_output_port(), to_pose.get_input_port())
-    builder.Connect(
-        to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id())
-    )
+    return PiecewisePolynomial.CubicShapePreserving(times, np.array(knots).T, True)
 
+
+def _add_camera(builder, scene_graph, plant, camera_frame, lag_frames):
+    """The head RGB-D sensor, its timing model and the oracle segmenter."""
     info = CameraInfo(160, 120, np.deg2rad(45.0))
     core = RenderCameraCore("vtk", info, ClippingRange(0.05, 10.0), RigidTransform())
-    camera_frame = plant.GetFrameByName(humanoid_model.CAMERA_FRAME, humanoid)
     sensor = builder.AddSystem(RgbdSensor(
         plant.GetBodyFrameIdOrThrow(camera_frame.body().index()),
         camera_frame.GetFixedPoseInBodyFrame(),
@@ -148,25 +182,8 @@ def _build(map_config, target_label, gated_config, ungated_config, move_s=MOVE_S
     builder.Connect(catalog_labels.get_output_port(), timing.GetInputPort("label_image"))
     probabilities = builder.AddSystem(OracleSegmenter(true_label_probability=0.9))
     builder.Connect(timing.GetOutputPort("label_image"), probabilities.get_input_port())
-    velocity = builder.AddSystem(CameraKinematics(plant, camera_frame))
-    builder.Connect(source.get_output_port(), velocity.GetInputPort("state"))
     intrinsics = rendered_image_intrinsics(CameraIntrinsics.from_camera_info(info))
-    fusions = []
-    for config in (gated_config, ungated_config):
-        fusion = builder.AddSystem(
-            LabelMapFusion(intrinsics, config, map_config, target_label=target_label)
-        )
-        builder.Connect(timing.GetOutputPort("depth_image"), fusion.GetInputPort("depth_image"))
-        builder.Connect(probabilities.get_output_port(), fusion.GetInputPort("probabilities"))
-        builder.Connect(timing.GetOutputPort("X_WC"), fusion.GetInputPort("X_WC"))
-        builder.Connect(velocity.GetOutputPort("V_WC"), fusion.GetInputPort("V_WC"))
-        fusions.append(fusion)
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    for fusion in fusions:
-        fusion.GetInputPort("clip_box").FixValue(fusion.GetMyContextFromRoot(context), bin_box)
-    end_time = trajectory.end_time() + 0.01
-    return diagram, context, fusions, X_WItem, 2 * half, end_time
+    return timing, probabilities, intrinsics
 
 
 def _measure(label_map, target, X_WItem, size_m):

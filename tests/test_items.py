@@ -10,7 +10,7 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from shelfpick.models.catalog import item_by_name, item_names
+from shelfpick.models.catalog import item_by_label, item_by_name, item_names, label_palette_rgb
 from shelfpick.models.items import (
     ITEM_BODY_NAME,
     add_item,
@@ -169,3 +169,16 @@ def test_dropped_items_come_to_rest_inside_the_bin():
         assert box_W.contains(X_WB.translation())[0], name
         assert X_WB.translation()[2] > floor_z, name
         assert np.linalg.norm(V_WB.translational()) < 0.02, (name, V_WB)
+
+
+def test_label_palette_is_the_catalog_colors_and_distinct():
+    palette = label_palette_rgb(40)
+    assert palette.shape == (40, 3) and palette.dtype == np.uint8
+    np.testing.assert_array_equal(palette[0], [128, 128, 128])
+    for label in (1, 17, 39):
+        expected = np.round(np.array(item_by_label(label).colors[0]) * 255).astype(np.uint8)
+        np.testing.assert_array_equal(palette[label], expected)
+    assert len({tuple(color) for color in palette}) == 40
+    # Labels beyond the catalog get a fixed hue cycle.
+    np.testing.assert_array_equal(label_palette_rgb(42)[:40], palette)
+    assert len({tuple(color) for color in label_palette_rgb(42)}) == 42

@@ -4,8 +4,6 @@
 import ast
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parents[1]
 
 # Layer -> the shelfpick subpackages it may import (besides itself and the top-level utilities in
@@ -84,10 +82,9 @@ def test_a_lower_layer_importing_a_higher_one_is_reported(tmp_path):
     ]
 
 
-@pytest.mark.parametrize(
-    "folders", [("models", "perception", "planning", "systems", "scenarios", "bench", "shelfpick")]
-)
-def test_imports_stand_at_module_top(folders):
+def test_imports_stand_at_module_top():
+    folders = ("models", "perception", "planning", "systems", "scenarios", "bench", "shelfpick",
+               "tests")
     assert local_import_violations(REPO, folders) == []
 
 

@@ -119,7 +119,7 @@ def record_look_around(scenario, log_path, view_s: float = 1.0):
     with the sim camera source feeding the pick's perception, recording to ``log_path``.
 
     Returns:
-        ``(end time, fused map, fusion stats, fusion centroid)``.
+        ``(end time, fused map, fusion stats, the target segment's centroid)``.
     """
     station = make_station(scenario)
     plant, humanoid = station.plant, station.humanoid
@@ -160,11 +160,12 @@ def record_look_around(scenario, log_path, view_s: float = 1.0):
     simulator.AdvanceTo(breaks[-1])
     writer.close()
     fusion_context = perception.fusion.GetMyContextFromRoot(simulator.get_context())
+    segment_context = perception.target_segment.GetMyContextFromRoot(simulator.get_context())
     return (
         breaks[-1],
         perception.map.Eval(fusion_context),
         perception.fusion_stats.Eval(fusion_context),
-        perception.centroid_W.Eval(fusion_context),
+        perception.centroid_W.Eval(segment_context),
     )
 
 
@@ -187,16 +188,16 @@ def test_replaying_a_recorded_look_around_gives_the_same_map_voxel_for_voxel(tmp
     np.testing.assert_array_equal(replayed.log_odds, sim_map.log_odds)
     np.testing.assert_array_equal(replayed.hit_count, sim_map.hit_count)
     np.testing.assert_array_equal(replayed.miss_count, sim_map.miss_count)
-    np.testing.assert_array_equal(result["map_centroid_W"], sim_centroid)
     # The target segment the pick reaches to: same voxels, same centroid.
     label = target_label_of(scenario)
-    sim_mask = target_segment_mask(sim_map, label, scenario.map.solid_completion)
+    solid_completion = scenario.target_segment.solid_completion
+    sim_mask = target_segment_mask(sim_map, label, solid_completion)
     assert sim_mask.any()
-    np.testing.assert_array_equal(
-        target_segment_mask(replayed, label, scenario.map.solid_completion), sim_mask)
+    np.testing.assert_array_equal(target_segment_mask(replayed, label, solid_completion), sim_mask)
     sim_segment_centroid = sim_map.grid.centers_W(np.flatnonzero(sim_mask.reshape(-1))).astype(
         np.float32).astype(np.float64).mean(axis=0)
     np.testing.assert_array_equal(result["centroid_W"], sim_segment_centroid)
+    np.testing.assert_array_equal(result["centroid_W"], sim_centroid)
 
 
 def load_map(path):

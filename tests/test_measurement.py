@@ -8,7 +8,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
 
 from shelfpick.perception.camera_model import CameraIntrinsics
-from shelfpick.perception.label_map import VoxelGrid
+from shelfpick.perception.voxel_grid import VoxelGrid
 from shelfpick.scenarios import measurement
 from shelfpick.scenarios.measurement import (
     TargetTruth,

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 CHROMIUM_CANDIDATES = ("/usr/bin/chromium", "chromium", "chromium-browser", "google-chrome")
 WINDOW_SIZE = (1024, 768)
@@ -30,8 +31,6 @@ def _find_chromium() -> str | None:
 
 
 def _screenshot(chromium: str, html: Path, png: Path, user_data_dir: Path) -> np.ndarray:
-    from PIL import Image
-
     def command(profile: Path) -> list[str]:
         return [
             chromium,

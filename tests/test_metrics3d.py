@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap, VoxelGrid
+from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.perception.metrics3d import (
     box_iou,
     centroid_error_m,
@@ -15,6 +15,7 @@ from shelfpick.perception.metrics3d import (
     voxelize_solid,
     voxels_in_oriented_box,
 )
+from shelfpick.perception.voxel_grid import VoxelGrid
 
 # 10 x 10 x 10 voxels of 1 cm over [0, 0.1)^3: centers at 0.005 + 0.01 i.
 X_WBox = np.eye(4)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from shelfpick.scenarios.pick_runner import run_pick
+from shelfpick.scenarios.pick_runner import PickOptions, run
 from shelfpick.scenarios.schema import load_scenario
 
 SCENARIOS = Path(__file__).parents[1] / "scenarios"
@@ -21,7 +21,10 @@ SCENARIOS = Path(__file__).parents[1] / "scenarios"
 def test_dumbbell_pick_end_to_end_writes_a_successful_measured_result(tmp_path):
     scenario = load_scenario(SCENARIOS / "paper_dumbbell.yaml")
     scenario.camera.width, scenario.camera.height = 320, 240
-    run_pick(scenario, tmp_path, use_meshcat=False, segmenter="oracle", show_progress=False)
+    options = PickOptions(
+        output_dir=tmp_path, use_meshcat=False, segmenter="oracle", show_progress=False
+    )
+    run(scenario=scenario, options=options)
     result = json.loads((tmp_path / "result.json").read_text())
     for name in ("map.npz", "views.csv", "views.png", "iou_vs_time.png"):
         assert (tmp_path / name).stat().st_size > 0, name

@@ -255,7 +255,15 @@ def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
     """The station's physics: contact and friction only. The TEST feeds the true voxels."""
     scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "paper_dumbbell.yaml")
     scenario.camera.width, scenario.camera.height = 32, 24
-    station = build_station(scenario)
+    station = build_station(
+        plant_config=scenario.plant_config,
+        camera=scenario.camera,
+        X_WShelf=scenario.X_WShelf_rigid(),
+        robot=scenario.robot,
+        bin_contents=scenario.bin_contents,
+        ordered_place=scenario.ordered_place,
+        random_seed=scenario.random_seed,
+    )
     builder = DiagramBuilder()
     station_system = builder.AddSystem(station.diagram)
     place = scenario.ordered_place
@@ -290,7 +298,8 @@ def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
     simulator.AdvanceTo(context.get_time() + 1.0)
     plant_context = station.plant_context(context)
     p = station.plant.EvalBodyPoseInWorld(
-        plant_context, station.item_body(station.target_instance_name)
+        plant_context,
+        station.item_body(station.item_instance_name(scenario.target.item, scenario.target.bin)),
     ).translation()
     inner_half = np.array(place.size_m[:2]) / 2 - place.wall_thickness_m
     assert np.all(np.abs(p[:2] - np.array(place.p_WToteBottom_m[:2])) < inner_half)

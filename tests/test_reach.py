@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from shelfpick.models.humanoid import nominal_positions, positions_from_joint_values
+from shelfpick.models.humanoid import (
+    BASE_JOINTS,
+    LEFT_ARM_JOINTS,
+    nominal_positions,
+    positions_from_joint_values,
+)
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.grasp import decide_grasp, place_tool_position_W
 from shelfpick.planning.look_around import look_around_viewpoints
@@ -13,6 +18,8 @@ from shelfpick.planning.reach import (
     ReachConfig,
     ReachPlanError,
     build_planning_model,
+    free_joint_bounds,
+    motion_cost_weights,
     plan_reach,
     solve_tool_pose,
 )
@@ -114,3 +121,35 @@ def test_bad_arm_is_a_value_error(model):
     q0 = nominal_positions(model.plant, model.humanoid, STANCE)
     with pytest.raises(ValueError, match="'middle'"):
         solve_tool_pose(model, q0, "middle", RigidTransform())
+
+
+def test_bounds_free_only_the_named_joints_and_limit_the_base_step(model):
+    q0 = nominal_positions(model.plant, model.humanoid, STANCE)
+    free = [LEFT_ARM_JOINTS[0], *BASE_JOINTS]
+    lower, upper = free_joint_bounds(model, q0, free, max_base_step_m=0.3)
+    fixed = np.ones(len(q0), dtype=bool)
+    fixed[[model.joint_index(name) for name in free]] = False
+    np.testing.assert_array_equal(lower[fixed], q0[fixed])
+    np.testing.assert_array_equal(upper[fixed], q0[fixed])
+    shoulder = model.plant.GetJointByName(LEFT_ARM_JOINTS[0], model.humanoid)
+    index = model.joint_index(LEFT_ARM_JOINTS[0])
+    assert (lower[index], upper[index]) == (
+        shoulder.position_lower_limits()[0],
+        shoulder.position_upper_limits()[0],
+    )
+    x, yaw = model.joint_index("base_x"), model.joint_index("base_yaw")
+    assert (lower[x], upper[x]) == pytest.approx((STANCE[0] - 0.3, STANCE[0] + 0.3))
+    assert (lower[yaw], upper[yaw]) == pytest.approx((STANCE[2] - np.pi / 2, STANCE[2] + np.pi / 2))
+
+
+def test_cost_weights_make_base_steps_expensive(model):
+    config = ReachConfig(joint_motion_weight=0.5, base_motion_weight=5.0)
+    weights = motion_cost_weights(model, [LEFT_ARM_JOINTS[0], "base_x"], config)
+    assert weights[model.joint_index(LEFT_ARM_JOINTS[0])] == 0.5
+    assert weights[model.joint_index("base_x")] == 5.0
+    assert np.count_nonzero(weights) == 2
+
+
+def test_reach_config_errors_name_the_prefix_the_field_and_the_value():
+    with pytest.raises(ValueError, match=r"controller.reach.max_seeds must be >= 1, got 0"):
+        ReachConfig(max_seeds=0).validate("controller.reach")

@@ -36,21 +36,37 @@ tested there and listed here, so the list is complete in one place:
 * a crash inside the run: :func:`test_a_crash_inside_the_run_is_a_result_with_its_outputs` here.
 """
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F
 
 from shelfpick.models.humanoid import add_humanoid, nominal_positions
+from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
-from shelfpick.perception.camera_model import CameraIntrinsics
+from shelfpick.perception.camera_model import CameraIntrinsics, look_at
 from shelfpick.perception.input_checks import check_probability_image
 from shelfpick.perception.label_map import LabelMapConfig
-from shelfpick.scenarios.schema import ScenarioError, default_scenario_path, load_scenario_text
+from shelfpick.planning.reach import REACH_INFEASIBLE
+from shelfpick.scenarios import pick_runner
+from shelfpick.scenarios.cli import main
+from shelfpick.scenarios.schema import (
+    ScenarioError,
+    default_scenario_path,
+    load_scenario,
+    load_scenario_text,
+)
 from shelfpick.systems.label_map_fusion import LabelMapFusion, LabelMapFusionConfig
+from shelfpick.systems.picking_controller import (
+    PickingController,
+    PickingControllerConfig,
+    PickMode,
+)
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 INTRINSICS = CameraIntrinsics.from_fov_y(40, 30, np.deg2rad(45.0))
@@ -69,7 +85,7 @@ CLIP_BOX = bin_inner_box_W("bin_H", RigidTransform())
             "  wall_thickness_m: 0.2",
             "ordered_place.wall_thickness_m 0.2 leaves no room inside a tote of size",
         ),
-        ("  p_min: 0.12", "  p_min: 0.6", "map.p_min must be in (0.0, 0.5), got 0.6"),
+        ("  p_min: 0.12", "  p_min: 0.6", "map.p_min must be < 0.5, got 0.6"),
     ],
 )
 def test_contradictory_scenarios_name_both_fields(old, new, message):
@@ -85,18 +101,16 @@ def test_contradictory_scenarios_name_both_fields(old, new, message):
 
 
 def fusion_with(depth: np.ndarray, probabilities: np.ndarray):
-    config = LabelMapFusionConfig(
-        target_label=5, dwell_s=0.0, period_s=0.1, map=LabelMapConfig(voxel_size_m=0.01)
+    fusion = LabelMapFusion(
+        INTRINSICS, LabelMapFusionConfig(dwell_s=0.0), LabelMapConfig(voxel_size_m=0.01),
+        period_s=0.1,
     )
-    fusion = LabelMapFusion(INTRINSICS, config)
     context = fusion.CreateDefaultContext()
     image = ImageDepth32F(depth.shape[1], depth.shape[0])
     image.mutable_data[:, :, 0] = depth
     fusion.GetInputPort("depth_image").FixValue(context, image)
     fusion.GetInputPort("probabilities").FixValue(context, probabilities)
     p_WBin = CLIP_BOX.X_ShelfBin.translation()
-    from shelfpick.perception.camera_model import look_at
-
     fusion.GetInputPort("X_WC").FixValue(
         context, RigidTransform(look_at(p_WBin + [0.5, 0.0, 0.0], p_WBin))
     )
@@ -154,20 +168,13 @@ def test_unnormalized_probabilities_are_refused_by_name():
 
 
 def test_target_out_of_reach_is_reach_infeasible():
-    from pydrake.multibody.plant import MultibodyPlant
-
-    from shelfpick.planning.reach import REACH_INFEASIBLE
-    from shelfpick.systems.picking_controller import (
-        PickingController,
-        PickingControllerConfig,
-        PickMode,
-    )
-
     plant = MultibodyPlant(0.0)
     humanoid = add_humanoid(plant)
     plant.Finalize()
-    config = PickingControllerConfig(target_bin="bin_I", localize_shelf=False, look_around=None)
-    controller = PickingController(config, plant)
+    controller = PickingController(
+        PickingControllerConfig(localize_shelf=False), target_bin="bin_I",
+        ordered_place=OrderedPlace(), look_around=None, plant=plant,
+    )
     simulator = Simulator(controller)
     context = simulator.get_mutable_context()
     # The shelf (estimate) 2.5 m behind where the robot stands: the target is out of reach.
@@ -194,12 +201,6 @@ def test_target_out_of_reach_is_reach_infeasible():
 
 
 def test_a_crash_inside_the_run_is_a_result_with_its_outputs(tmp_path, monkeypatch):
-    import json
-
-    from shelfpick.scenarios import pick_runner
-    from shelfpick.scenarios.schema import load_scenario
-    from shelfpick.systems.picking_controller import PickingController
-
     original_step = PickingController._step
 
     def step_that_breaks(self, context, memory, t, q):
@@ -212,10 +213,11 @@ def test_a_crash_inside_the_run_is_a_result_with_its_outputs(tmp_path, monkeypat
     scenario.camera.width, scenario.camera.height = 160, 120
     scenario.faults.dropped_frame_probability = 0.3  # the fault system is in the diagram too
     out = tmp_path / "out"
-    result = pick_runner.run_pick(
-        scenario, out, use_meshcat=True, segmenter="oracle", max_sim_time_s=2.0,
+    options = pick_runner.PickOptions(
+        output_dir=out, use_meshcat=True, segmenter="oracle", max_sim_time_s=2.0,
         show_progress=False,
     )
+    result = pick_runner.run(scenario=scenario, options=options)
     assert not result["success"]
     assert result["failure_reason"] == pick_runner.RUN_CRASHED
     assert "injected fault in the controller" in result["failure_detail"]
@@ -230,8 +232,6 @@ def test_a_crash_inside_the_run_is_a_result_with_its_outputs(tmp_path, monkeypat
 def test_a_corrupt_checkpoint_on_the_command_line_is_one_line_without_traceback(
     tmp_path, capsys
 ):
-    from shelfpick.scenarios.cli import main
-
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a checkpoint")
     scenario = tmp_path / "small.yaml"

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from shelfpick.planning.trajectories import joint_trajectory, segment_durations_s
+from shelfpick.planning.trajectories import (
+    GripperRamp,
+    joint_trajectory,
+    sample_trajectory,
+    segment_durations_s,
+)
 
 
 def sampled_speeds(trajectory, num=400):
@@ -64,3 +69,27 @@ def test_bad_input_is_reported_with_the_value():
         joint_trajectory([[0.0], [1.0]], [1.0], speed_fraction=1.5)
     with pytest.raises(ValueError, match="finite"):
         joint_trajectory([[0.0], [np.nan]], [1.0])
+
+
+def test_sampling_holds_the_ends_at_rest_outside_the_trajectory():
+    trajectory = joint_trajectory([[0.0], [1.0]], [2.0], start_time_s=1.0, speed_fraction=0.5)
+    q, v = sample_trajectory(trajectory, 0.0)
+    assert (q[0], v[0]) == (0.0, 0.0)
+    q, v = sample_trajectory(trajectory, 10.0)
+    assert (q[0], v[0]) == (pytest.approx(1.0), 0.0)
+    middle = (trajectory.start_time() + trajectory.end_time()) / 2
+    q, v = sample_trajectory(trajectory, middle)
+    assert q[0] == pytest.approx(0.5) and v[0] == pytest.approx(1.0, rel=1e-6)
+    # A hold (the same posture twice) is at rest throughout.
+    hold = joint_trajectory([[0.3], [0.3]], [1.0])
+    np.testing.assert_array_equal(sample_trajectory(hold, 0.1)[1], [0.0])
+
+
+def test_gripper_ramp_moves_linearly_and_restarts_from_where_it_is():
+    assert GripperRamp().value(5.0) == pytest.approx(0.10)  # open until told otherwise
+    closing = GripperRamp.hold(0.08).toward(1.0, 0.02, 2.0)
+    assert closing.value(0.0) == pytest.approx(0.08)
+    assert closing.value(2.0) == pytest.approx(0.05)
+    assert closing.value(9.0) == pytest.approx(0.02)
+    opening = closing.toward(2.0, 0.08, 0.0)  # no duration: at the target at once
+    assert opening.value(2.0) == 0.08 and opening.from_m == pytest.approx(0.05)

@@ -1,0 +1,39 @@
+"""Tests of the grip judgement from the finger joints: empty after closing, slipped carrying."""
+
+import numpy as np
+import pytest
+
+from shelfpick.planning.grip import (
+    after_retries_detail,
+    empty_grip_detail,
+    finger_gap_m,
+    slip_detail,
+)
+
+
+def test_finger_gap_is_the_sum_of_the_fingers_openings():
+    q = np.array([9.0, 0.05, 9.0, 0.025])
+    assert finger_gap_m(q, (1, 3)) == pytest.approx(0.075)
+
+
+def test_closed_on_nothing_is_reported_with_the_gap():
+    assert empty_grip_detail(0.002, 0.008) == (
+        "the fingers closed to a 2.0 mm gap: nothing between them"
+    )
+    assert empty_grip_detail(0.15, 0.008) == ""
+
+
+def test_a_slip_is_a_closing_beyond_the_settling_of_a_firm_grip():
+    # Settling by 13 mm is no slip; closing by 30 mm is, and so is a nearly closed gap.
+    assert slip_detail(0.137, 0.150, 0.025, 0.008, "LIFT") == ""
+    assert slip_detail(0.120, 0.150, 0.025, 0.008, "LIFT") == (
+        "the finger gap closed from 150.0 to 120.0 mm during LIFT"
+    )
+    assert slip_detail(0.005, 0.010, 0.025, 0.008, "PLACE") == (
+        "the finger gap closed from 10.0 to 5.0 mm during PLACE"
+    )
+
+
+def test_after_retries_names_the_first_slip_then_the_end():
+    detail = after_retries_detail("first", 1, "then this")
+    assert detail == "first; after 1 retry grasp(s) then this"

@@ -1,0 +1,123 @@
+"""Tests of the pick plan: the target check, the base pose, each phase's waypoints, and one plan."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import MultibodyPlant
+
+from shelfpick.models.humanoid import BASE_JOINTS, add_humanoid, nominal_positions
+from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.planning.pick_plan import (
+    approach_waypoints,
+    base_pose_W,
+    carry_waypoints,
+    lift_waypoints,
+    missing_target_detail,
+    plan_pick,
+    regrasp_waypoints,
+    retract_waypoints,
+    target_points_array,
+    with_base_of,
+)
+from shelfpick.planning.reach import REACH_INFEASIBLE, ReachPlan, ReachPlanError
+
+BASE = (0, 1, 2)
+
+
+def box_points(center, size, num=6):
+    axes = [np.linspace(-s / 2, s / 2, num) for s in size]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3) + np.asarray(center)
+
+
+def posture(base, arm):
+    """A 5-position stand-in: 3 base joints then 2 arm joints."""
+    return np.array([*base, *arm], dtype=float)
+
+
+@pytest.fixture
+def plan():
+    return ReachPlan(
+        arm="right",
+        grasp=None,
+        q_pregrasp=posture((1, 0, 3), (0.1, 0.1)),
+        q_approach=[posture((1, 0, 3), (0.2, 0.2)), posture((1, 0, 3), (0.3, 0.3))],
+        q_grasp=posture((1, 0, 3), (0.4, 0.4)),
+        q_lift=posture((1, 0, 3), (0.3, 0.3)),
+        q_retract=posture((1, 0, 3), (0.1, 0.1)),
+        q_place=posture((2, -1, 1), (0.5, 0.5)),
+    )
+
+
+def test_target_needs_voxels_and_a_centroid():
+    assert target_points_array(None).shape == (0, 3)
+    empty = target_points_array(np.zeros((0, 3)))
+    assert missing_target_detail(empty, np.zeros(3)) == "the map holds 0 target voxels"
+    points = np.zeros((5, 3))
+    assert missing_target_detail(points, np.full(3, np.nan)) == "the map holds 5 target voxels"
+    assert missing_target_detail(np.zeros(3), np.zeros(3)) == "the map holds 0 target voxels"
+    assert missing_target_detail(points, np.zeros(3)) == ""
+
+
+def test_base_pose_is_the_planar_joints():
+    X = base_pose_W(np.array([1.15, -0.2, np.pi, 7.0]), BASE)
+    assert X.IsNearlyEqualTo(RigidTransform(RollPitchYaw(0, 0, np.pi), [1.15, -0.2, 0]), 1e-12)
+
+
+def test_the_arm_rises_before_the_base_steps_and_steps_back_before_it_swings(plan):
+    q_now = posture((1.2, 0.1, 3.1), (0.0, 0.0))
+    approach = approach_waypoints(plan, q_now, BASE)
+    # Raised where it stands, then the pre-grasp, into the bin and the grasp.
+    np.testing.assert_array_equal(approach[1], posture((1.2, 0.1, 3.1), (0.1, 0.1)))
+    assert [list(q) for q in approach[2:]] == [
+        list(q) for q in (plan.q_pregrasp, *plan.q_approach, plan.q_grasp)
+    ]
+    assert approach[0] is q_now
+    carry = carry_waypoints(plan, plan.q_retract, BASE)
+    np.testing.assert_array_equal(carry[1], posture((2, -1, 1), (0.1, 0.1)))
+    assert carry[2] is plan.q_place
+    np.testing.assert_array_equal(with_base_of(q_now, plan.q_place, BASE)[:3], [2, -1, 1])
+
+
+def test_lift_retract_and_regrasp_follow_the_way_in(plan):
+    q_now = plan.q_grasp
+    assert lift_waypoints(plan, q_now) == [q_now, plan.q_lift]
+    retract = retract_waypoints(plan, plan.q_lift)
+    assert retract[1:] == [plan.q_approach[0], plan.q_retract]  # back out along the way in
+    assert regrasp_waypoints(plan, plan.q_lift, from_lift=True) == [plan.q_lift, plan.q_grasp]
+    back_in = regrasp_waypoints(plan, plan.q_retract, from_lift=False)
+    assert back_in[1:] == [*plan.q_approach, plan.q_grasp]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    plant = MultibodyPlant(0.0)
+    humanoid = add_humanoid(plant)
+    plant.Finalize()
+    q = nominal_positions(plant, humanoid, (1.15, 0.0, np.pi))
+    base = tuple(plant.GetJointByName(name).position_start() for name in BASE_JOINTS)
+    return q, base
+
+
+def test_a_plan_for_the_dumbbell_uses_the_arm_on_its_side(robot):
+    q, base = robot
+    box = bin_inner_box_W("bin_I", RigidTransform())
+    size = (0.075, 0.155, 0.065)
+    centroid = box.X_ShelfBin.translation() + [-0.03, 0.0, -box.half_size_m[2] + size[2] / 2]
+    plan = plan_pick(
+        box_points(centroid, size), centroid, RigidTransform(), "bin_I", OrderedPlace(), q, base
+    )
+    assert plan.arm == "right"  # bin_I is on the robot's right
+    assert plan.grasp.finger_closed_m < plan.grasp.finger_open_m
+    np.testing.assert_array_equal(plan.q_lift, plan.q_approach[-1])
+
+
+def test_an_item_wider_than_the_gripper_is_reach_infeasible(robot):
+    q, base = robot
+    box = bin_inner_box_W("bin_H", RigidTransform())
+    centroid = box.X_ShelfBin.translation() + [0.0, 0.0, -box.half_size_m[2] + 0.025]
+    points = box_points(centroid, (0.10, 0.24, 0.05))
+    with pytest.raises(ReachPlanError) as info:
+        plan_pick(points, centroid, RigidTransform(), "bin_H", OrderedPlace(), q, base)
+    assert info.value.reason == REACH_INFEASIBLE
+    assert "0.240 m wide" in info.value.detail
