@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform
-from tqdm import tqdm
 
 from shelfpick.models.catalog import item_by_name, label_names
 from shelfpick.models.render_labels import catalog_label_image
@@ -38,6 +37,7 @@ from shelfpick.perception.dataset_sampling import (
     sample_view_bin,
     sample_view_X_WC,
 )
+from shelfpick.progress import Progress
 from shelfpick.systems.dataset_renderer import SceneRenderer
 
 
@@ -62,13 +62,12 @@ def generate_dataset(out_dir: str | Path, config: GenerationConfig, progress: bo
     num_scenes = math.ceil(config.num_images / config.views_per_scene)
     outside_total = 0
     index = 0
-    bar = tqdm(total=config.num_images, desc="dataset", disable=not progress, dynamic_ncols=True)
-    for scene_index in range(num_scenes):
-        num_views = min(config.views_per_scene, config.num_images - index)
-        outside = _write_scene(writer, config, scene_index, index, num_views, face_x_W, bar)
-        outside_total += len(outside)
-        index += num_views
-    bar.close()
+    with Progress(config.num_images, "dataset", "image", enabled=progress) as bar:
+        for scene_index in range(num_scenes):
+            num_views = min(config.views_per_scene, config.num_images - index)
+            outside = _write_scene(writer, config, scene_index, index, num_views, face_x_W, bar)
+            outside_total += len(outside)
+            index += num_views
     writer.finalize()
     wall = time.monotonic() - start
     return {"num_images": index, "num_scenes": num_scenes, "wall_time_s": wall,
@@ -76,7 +75,7 @@ def generate_dataset(out_dir: str | Path, config: GenerationConfig, progress: bo
 
 
 def _write_scene(writer: DatasetWriter, config: GenerationConfig, scene_index: int,
-                 first_index: int, num_views: int, face_x_W: float, bar: tqdm) -> list[str]:
+                 first_index: int, num_views: int, face_x_W: float, bar: Progress) -> list[str]:
     """Renders and writes one scene's ``num_views`` samples; returns the items that left a bin."""
     rng = np.random.default_rng([config.seed, scene_index])
     contents, drop_poses = sample_scene(rng, config)
