@@ -73,8 +73,8 @@ class OrderedPlace:
 
     def validate(self, prefix: str = "OrderedPlace") -> None:
         """Raises ValueError naming the first bad field and its value."""
-        p = _finite_vector(f"{prefix}.p_WToteBottom_m", self.p_WToteBottom_m)
-        size = _finite_vector(f"{prefix}.size_m", self.size_m)
+        p = finite_vector(f"{prefix}.p_WToteBottom_m", self.p_WToteBottom_m)
+        size = finite_vector(f"{prefix}.size_m", self.size_m)
         for axis, value in zip("xyz", size, strict=True):
             if not value > 0:
                 raise ValueError(f"{prefix}.size_m.{axis} must be > 0, got {value!r}")
@@ -90,7 +90,9 @@ class OrderedPlace:
             )
 
 
-def _finite_vector(field: str, values: list[float], size: int = 3) -> np.ndarray:
+def finite_vector(field: str, values: list[float], size: int = 3) -> np.ndarray:
+    """``values`` as an array; ValueError naming ``field`` unless it holds ``size`` finite
+    numbers."""
     if len(values) != size:
         raise ValueError(f"{field} must have {size} numbers, got {list(values)!r}")
     array = np.asarray(values, dtype=float)

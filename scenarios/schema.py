@@ -35,7 +35,12 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
 from shelfpick.models.catalog import NUM_CLASSES, item_by_name
-from shelfpick.models.scene_config import ItemPlacement, OrderedPlace, RobotStance
+from shelfpick.models.scene_config import (
+    ItemPlacement,
+    OrderedPlace,
+    RobotStance,
+    finite_vector,
+)
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box
 from shelfpick.perception.label_map import LabelMapConfig
 from shelfpick.perception.sensor_noise import SensorFaultsConfig
@@ -292,15 +297,6 @@ def _check_positive(field: str, value: float) -> None:
         raise ScenarioError(f"{field} must be > 0, got {value!r}")
 
 
-def _check_vector(field: str, values: list[float], size: int) -> np.ndarray:
-    if len(values) != size:
-        raise ScenarioError(f"{field} must have {size} numbers, got {list(values)!r}")
-    array = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(array)):
-        raise ScenarioError(f"{field} must be finite, got {list(values)!r}")
-    return array
-
-
 def _check_transform(field: str, transform: Transform) -> RigidTransform:
     if transform.base_frame not in (None, "", "world"):
         raise ScenarioError(
@@ -311,7 +307,10 @@ def _check_transform(field: str, transform: Transform) -> RigidTransform:
             f"{field} must be deterministic (randomness comes from random_seed only)"
         )
     X = transform.GetDeterministicValue()
-    _check_vector(f"{field}.translation", list(X.translation()), 3)
+    try:
+        finite_vector(f"{field}.translation", list(X.translation()))
+    except ValueError as error:
+        raise ScenarioError(str(error)) from None
     return X
 
 

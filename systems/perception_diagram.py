@@ -187,9 +187,8 @@ def add_perception(
         "shelf_localizer",
         ShelfLocalizer(intrinsics, config.localizer, config.target_bin, config.localizer_period_s),
     )
-    builder.Connect(color, localizer.GetInputPort("color_image"))
-    builder.Connect(depth, localizer.GetInputPort("depth_image"))
-    builder.Connect(X_WC, localizer.GetInputPort("X_WC"))
+    for name, port in (("color_image", color), ("depth_image", depth), ("X_WC", X_WC)):
+        builder.Connect(port, localizer.GetInputPort(name))
 
     segmenter = _add_segmenter(builder, source, config, predictor)
 
@@ -200,11 +199,11 @@ def add_perception(
             target_label=config.target_label if config.map.target_only else None,
         ),
     )
-    builder.Connect(depth, fusion.GetInputPort("depth_image"))
-    builder.Connect(segmenter.GetOutputPort("probabilities"), fusion.GetInputPort("probabilities"))
-    builder.Connect(X_WC, fusion.GetInputPort("X_WC"))
-    builder.Connect(V_WC, fusion.GetInputPort("V_WC"))
-    builder.Connect(localizer.GetOutputPort("target_bin_box_W"), fusion.GetInputPort("clip_box"))
+    for name, port in (
+        ("depth_image", depth), ("probabilities", segmenter.GetOutputPort("probabilities")),
+        ("X_WC", X_WC), ("V_WC", V_WC), ("clip_box", localizer.GetOutputPort("target_bin_box_W")),
+    ):
+        builder.Connect(port, fusion.GetInputPort(name))
 
     target_segment = builder.AddNamedSystem(
         "target_segment", TargetSegmentSystem(config.target_label, config.target_segment)
@@ -215,6 +214,10 @@ def add_perception(
     if meshcat is not None:
         visualizer = _add_visualizer(builder, meshcat, config, fusion, target_segment)
 
+    return _ports(localizer, segmenter, fusion, target_segment, timing, velocity, visualizer)
+
+
+def _ports(localizer, segmenter, fusion, target_segment, timing, velocity, visualizer):
     return PerceptionPorts(
         localizer=localizer,
         segmenter=segmenter,

@@ -20,6 +20,7 @@ from shelfpick.models.humanoid import (
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.look_around import LocalizationViewsConfig, LookAroundConfig
+from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import load_scenario
 from shelfpick.systems.picking_controller import (
     DROPPED,
@@ -30,7 +31,6 @@ from shelfpick.systems.picking_controller import (
     PickingControllerConfig,
     PickMode,
 )
-from shelfpick.systems.station import build_station
 
 STANCE = (1.15, 0.0, np.pi)
 
@@ -255,15 +255,7 @@ def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
     """The station's physics: contact and friction only. The TEST feeds the true voxels."""
     scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "paper_dumbbell.yaml")
     scenario.camera.width, scenario.camera.height = 32, 24
-    station = build_station(
-        plant_config=scenario.plant_config,
-        camera=scenario.camera,
-        X_WShelf=scenario.X_WShelf_rigid(),
-        robot=scenario.robot,
-        bin_contents=scenario.bin_contents,
-        ordered_place=scenario.ordered_place,
-        random_seed=scenario.random_seed,
-    )
+    station = make_station(scenario)
     builder = DiagramBuilder()
     station_system = builder.AddSystem(station.diagram)
     place = scenario.ordered_place
