@@ -9,9 +9,12 @@ What the paper measures, per view and at the end:
 * centroid error: the voxel centroid's distance to the target's true center (its body origin,
   the center of its bounding box);
 
-and the paper's baseline, "the usual method": the target's pixels of ONE view (the segmenter's
-argmax) registered to 3D by that view's depth, voxelized on the same grid, measured the same way;
-the best single view is reported.
+and the paper's baseline, "the usual method": ONE view. Like for like, that view's frame goes
+through the same map (a fresh map on the same grid, the same integration and carving) and the
+same target segment as the multi-view map, and both are measured with the solid completion and
+shell-only. The single view reported is the one where the segmenter saw the most target pixels
+(chosen without ground truth); the view that ground truth says was best is reported beside it,
+labelled so.
 
 Pick success (:func:`pick_outcome`): the target rests inside the tote at the end and every other
 item is still inside the shelf's bins.
@@ -31,7 +34,9 @@ from shelfpick.models.items import item_half_extents_m, item_primitives
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.perception import metrics3d
-from shelfpick.perception.camera_model import depth_image_to_points_W, points_in_box_mask
+from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
+from shelfpick.perception.map_integrator import integrate_frame
+from shelfpick.perception.target_segment import TargetSegmentConfig, target_segment
 from shelfpick.perception.voxel_grid import VoxelGrid
 from shelfpick.systems.picking_controller import PickMode
 
@@ -73,6 +78,9 @@ class SegmentMeasures:
             key: (None if value is None or not math.isfinite(value) else float(value))
             for key, value in dataclasses.asdict(self).items()
         }
+
+
+NAN_MEASURES = SegmentMeasures(float("nan"), float("nan"), float("nan"))
 
 
 def points_inside_item(item_name: str, X_WItem: RigidTransform, points_W: np.ndarray) -> np.ndarray:
@@ -148,40 +156,48 @@ def measure_segment(grid, mask: np.ndarray, centroid_W, truth: TargetTruth) -> S
     return SegmentMeasures(box, volume, error)
 
 
-def single_view_points_W(
+def single_view_map(
+    grid: VoxelGrid,
+    map_config: LabelMapConfig,
+    target_label: int,
     depth: np.ndarray,
     probabilities: np.ndarray,
     intrinsics,
     X_WC,
-    target_label: int,
-    clip_box,
-) -> np.ndarray:
-    """The usual method's points: the target's pixels (argmax) of one view, in 3D, in the bin.
+) -> LabelOccupancyMap:
+    """The usual method's map: one frame fused into a fresh map on ``grid`` with the same
+    settings as the multi-view map.
 
     Args:
+        grid: The multi-view map's grid (its box and voxel size).
+        map_config: The multi-view map's settings.
+        target_label: The target's label (the channel of a target-only map).
         depth: (H, W) depth image (m).
         probabilities: (H, W, N) the segmenter's output for the same frame.
         intrinsics: The camera's ``CameraIntrinsics``.
         X_WC: The camera pose.
-        target_label: The target's label.
-        clip_box: The bin's box (a ``BinBox`` in world) the points are kept inside.
     """
-    depth = np.asarray(depth, dtype=np.float32).reshape(intrinsics.height, intrinsics.width)
-    labels = np.argmax(np.asarray(probabilities), axis=2).reshape(-1)
-    points_W, pixel_indices = depth_image_to_points_W(depth, intrinsics, X_WC)
-    points_W = np.asarray(points_W)[labels[pixel_indices] == target_label]
-    if clip_box is not None and len(points_W):
-        points_W = points_W[
-            points_in_box_mask(points_W, clip_box.X_ShelfBin, np.asarray(clip_box.size_m))
-        ]
-    return points_W
+    label_map = LabelOccupancyMap(grid.X_WBox, grid.size_m, map_config, target_label=target_label)
+    integrate_frame(label_map, np.asarray(depth, dtype=np.float32), probabilities, intrinsics,
+                    X_WC)
+    return label_map
 
 
-def measure_single_view(grid, points_W: np.ndarray, truth: TargetTruth) -> SegmentMeasures:
-    """The usual method's measures of one view's target points."""
-    mask = points_to_mask(grid, points_W)
-    centroid = points_W.mean(axis=0) if len(points_W) else None
-    return measure_segment(grid, mask, centroid, truth)
+def target_pixel_count(probabilities: np.ndarray, target_label: int) -> int:
+    """How many pixels the segmenter labels as the target (its argmax): how much of the target
+    a view shows, as far as perception can tell."""
+    return int(np.count_nonzero(np.argmax(np.asarray(probabilities), axis=2) == target_label))
+
+
+def measure_map_segment(label_map: LabelOccupancyMap, target_label: int, solid_completion: bool,
+                        truth: TargetTruth) -> SegmentMeasures:
+    """The measures of the target segment of ``label_map`` (completed or shell-only)."""
+    segment = target_segment(
+        label_map, target_label, TargetSegmentConfig(solid_completion=solid_completion)
+    )
+    if segment.empty:
+        return NAN_MEASURES
+    return measure_segment(label_map.grid, segment.mask, segment.centroid_W, truth)
 
 
 @dataclasses.dataclass
@@ -260,7 +276,6 @@ REST_WINDOW_S = 0.5
 # A failed pick is measured this long after the controller gave up.
 AFTER_FAILURE_S = 0.5
 VIEW_KEYS = ("t", "camera_speed", "fused", "box_iou", "volume_iou", "centroid_error_m")
-NAN_MEASURES = SegmentMeasures(float("nan"), float("nan"), float("nan"))
 
 
 class PickMeasurer:
@@ -287,6 +302,7 @@ class PickMeasurer:
         self.views: list[dict] = []
         self.samples: list[dict] = []
         self.final: dict | None = None
+        self.final_shell: dict | None = None
         self.final_map = None
         self.first_view_images: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.mode_times: dict[str, float] = {}
@@ -318,6 +334,7 @@ class PickMeasurer:
         if self.final is None and mode.value >= PickMode.PLAN_REACH.value:
             self.final = self._measure_map(context).as_dict()
             self.final_map = self._eval(systems.perception.fusion, "map", context)
+            self.final_shell = self._measure_shell(context).as_dict()
         if mode not in (PickMode.DONE, PickMode.FAILED):
             return False
         self._done_since = t if self._done_since is None else self._done_since
@@ -339,15 +356,18 @@ class PickMeasurer:
             before[-1] if before else None,
         )
 
-    def best_baseline(self) -> dict:
-        """The single view whose baseline box IU was best (ground truth picks it: labelled so
-        in the README)."""
-        best = None
-        for view in self.views:
-            box = view["baseline"]["box_iou"]
-            if box is not None and (best is None or box > best["box_iou"]):
-                best = {**view["baseline"], "view": view["view"]}
-        return best or {"box_iou": None, "volume_iou": None, "centroid_error_m": None, "view": None}
+    def best_baseline(self, shell: bool = False) -> dict:
+        """The single view where the segmenter saw the most target pixels (no ground truth
+        chooses it), completed or shell-only."""
+        best = max(self.views, key=lambda view: view["target_pixels"], default=None)
+        return _baseline_entry(best, "baseline_shell" if shell else "baseline")
+
+    def ground_truth_best_baseline(self) -> dict:
+        """The single view whose completed segment ground truth scores best (box IU): an upper
+        bound no method could choose, reported for comparison only."""
+        scored = [view for view in self.views if view["baseline"]["box_iou"] is not None]
+        best = max(scored, key=lambda view: view["baseline"]["box_iou"], default=None)
+        return _baseline_entry(best, "baseline")
 
     def _observe_view(self, context, t: float, camera_speed: float, revision: float) -> None:
         controller = self._systems.controller
@@ -360,6 +380,7 @@ class PickMeasurer:
             if self.first_view_images is None:
                 self.first_view_images = head_camera_images(self._systems.station, context)
             truth = self._truth(context)
+            target_pixels, completed, shell = self._single_view_baseline(context, truth)
             self.views.append(
                 {
                     "view": view,
@@ -367,7 +388,9 @@ class PickMeasurer:
                     "camera_speed": camera_speed,
                     "fused": revision > self._revision_at_view_start,
                     **self._measure_map(context).as_dict(),
-                    "baseline": self._single_view_baseline(context, truth).as_dict(),
+                    "target_pixels": target_pixels,
+                    "baseline": completed.as_dict(),
+                    "baseline_shell": shell.as_dict(),
                 }
             )
         self._was_capturing = capturing
@@ -385,9 +408,20 @@ class PickMeasurer:
         centroid = self._eval(perception.target_segment, "centroid_W", context)
         return measure_segment(label_map.grid, mask, centroid, self._truth(context))
 
-    def _single_view_baseline(self, context, truth: TargetTruth) -> SegmentMeasures:
-        """The usual method on the current frame: the target's pixels in 3D, voxelized on the
-        map's grid (the true bin's grid before the first fused frame)."""
+    def _measure_shell(self, context) -> SegmentMeasures:
+        """The multi-view map's target segment without the solid completion."""
+        label_map = self._eval(self._systems.perception.fusion, "map", context)
+        if label_map is None:
+            return NAN_MEASURES
+        return measure_map_segment(label_map, self._target_label(), False, self._truth(context))
+
+    def _single_view_baseline(
+        self, context, truth: TargetTruth
+    ) -> tuple[int, SegmentMeasures, SegmentMeasures]:
+        """The usual method on the current frame, like for like: the frame alone through a fresh
+        map on the multi-view map's grid (the true bin's grid before the first fused frame), then
+        the same target segment; returns the target's pixel count and the segment's measures
+        completed and shell-only."""
         systems = self._systems
         # The usual method sees the same (possibly faulty) sensor as the map.
         sensor = systems.sensor_faults
@@ -401,14 +435,23 @@ class PickMeasurer:
         probabilities = self._eval(perception.segmenter, "probabilities", context)
         label_map = self._eval(perception.fusion, "map", context)
         box = self._clip_box_W
+        map_config = perception.fusion.map_config
         grid = label_map.grid if label_map is not None else VoxelGrid(
-            box.X_ShelfBin.GetAsMatrix4(), box.size_m, perception.fusion.map_config.voxel_size_m
+            box.X_ShelfBin.GetAsMatrix4(), box.size_m, map_config.voxel_size_m
         )
-        points_W = single_view_points_W(
-            np.squeeze(depth), probabilities, perception.fusion.intrinsics, X_WC,
-            perception.target_segment.target_label, box,
+        target_label = self._target_label()
+        view_map = single_view_map(
+            grid, map_config, target_label, np.squeeze(depth), probabilities,
+            perception.fusion.intrinsics, X_WC,
         )
-        return measure_single_view(grid, points_W, truth)
+        return (
+            target_pixel_count(probabilities, target_label),
+            measure_map_segment(view_map, target_label, True, truth),
+            measure_map_segment(view_map, target_label, False, truth),
+        )
+
+    def _target_label(self) -> int:
+        return self._systems.perception.target_segment.target_label
 
     @staticmethod
     def _ctx(system, context):
@@ -419,6 +462,13 @@ class PickMeasurer:
 
     def _eval_port(self, port, context):
         return port.Eval(self._ctx(port.get_system(), context))
+
+
+def _baseline_entry(view: dict | None, key: str) -> dict:
+    if view is None:
+        return {"box_iou": None, "volume_iou": None, "centroid_error_m": None, "view": None,
+                "target_pixels": None}
+    return {**view[key], "view": view["view"], "target_pixels": view["target_pixels"]}
 
 
 def read_port(system, port_name: str, root_context):

@@ -18,7 +18,12 @@ from matplotlib.figure import Figure
 from shelfpick.models.catalog import NUM_CLASSES, label_names, label_palette_rgb
 from shelfpick.scenarios.measurement import VIEW_KEYS
 
-BASELINE_COLUMNS = ("baseline_box_iou", "baseline_volume_iou", "baseline_centroid_error_m")
+# Per view, the single view's measures, completed ("baseline") and shell-only.
+BASELINE_COLUMNS = tuple(
+    f"{key}_{measure}"
+    for key in ("baseline", "baseline_shell")
+    for measure in ("box_iou", "volume_iou", "centroid_error_m")
+)
 
 
 class OutputWriter:
@@ -64,16 +69,19 @@ def jsonable(value):
 
 
 def write_views_csv(path: Path, views: list[dict]) -> None:
-    """One row per look-around view: the map's measures and the single view's."""
-    columns = ["view", *VIEW_KEYS]
+    """One row per look-around view: the map's measures, the segmenter's target pixels, and
+    the single view's measures completed and shell-only."""
+    columns = ["view", *VIEW_KEYS, "target_pixels"]
     with path.open("w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(columns + list(BASELINE_COLUMNS))
         for view in views:
-            writer.writerow(
-                [view[key] for key in columns]
-                + [view["baseline"][key.removeprefix("baseline_")] for key in BASELINE_COLUMNS]
-            )
+            baseline = [
+                view[key][measure]
+                for key in ("baseline", "baseline_shell")
+                for measure in ("box_iou", "volume_iou", "centroid_error_m")
+            ]
+            writer.writerow([view[key] for key in columns] + baseline)
 
 
 def save_views_png(
@@ -124,15 +132,16 @@ def plot_iou_vs_time(path: Path, samples: list[dict], views: list[dict], title: 
     ):
         values = np.array([np.nan if s[key] is None else s[key] for s in samples])
         axis.plot(t, values, color=color, label=f"{label} (multi-view map)")
-    if views:
-        baseline = [v["baseline"]["box_iou"] for v in views]
-        axis.plot(
-            [v["t"] for v in views],
-            [np.nan if b is None else b for b in baseline],
-            "o",
-            color="tab:orange",
-            label="box IU, single view (usual method)",
-        )
+    for key, marker, label in (
+        ("baseline", "o", "box IU, single view, completed"),
+        ("baseline_shell", "x", "box IU, single view, shell only"),
+    ):
+        if views:
+            axis.plot(
+                [v["t"] for v in views],
+                [np.nan if v[key]["box_iou"] is None else v[key]["box_iou"] for v in views],
+                marker, linestyle="none", color="tab:orange", label=label,
+            )
     for sample in samples:
         if sample["fused"]:
             axis.axvline(sample["t"], color="0.85", linewidth=0.8, zorder=0)

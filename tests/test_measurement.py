@@ -7,16 +7,18 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
 
-from shelfpick.perception.camera_model import CameraIntrinsics
+from shelfpick.perception.camera_model import CameraIntrinsics, SceneBox, look_at, render_boxes
+from shelfpick.perception.label_map import LabelMapConfig
 from shelfpick.perception.voxel_grid import VoxelGrid
 from shelfpick.scenarios import measurement
 from shelfpick.scenarios.measurement import (
     TargetTruth,
+    measure_map_segment,
     measure_segment,
-    measure_single_view,
     points_inside_item,
     points_to_mask,
-    single_view_points_W,
+    single_view_map,
+    target_pixel_count,
 )
 from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import load_scenario
@@ -75,29 +77,45 @@ def test_perfect_segment_scores_one_and_half_a_segment_scores_a_half():
     assert np.isnan(empty.box_iou) and empty.as_dict()["box_iou"] is None
 
 
-def test_single_view_baseline_sees_only_the_front_face():
-    grid, truth, _ = grid_and_truth()
-    # One view's points: the box's +x face (x = 0.05 - 1 mm) only -> one voxel layer of 8 x 4
-    # voxels: 32 of the box's 320, box IU 0.1; the centroid sits 4.9 cm in front of the center.
+def test_points_to_mask_marks_the_voxels_holding_points():
+    grid, _, _ = grid_and_truth()
+    # The box's +x face (x = 0.05 - 1 mm) only -> one voxel layer of 8 x 4 voxels.
     ys, zs = np.meshgrid(np.linspace(-0.035, 0.035, 8), np.linspace(-0.015, 0.015, 4))
     points = np.column_stack([np.full(ys.size, 0.049), ys.ravel(), zs.ravel()])
-    result = measure_single_view(grid, points, truth)
-    assert points_to_mask(grid, points).sum() == 32
-    assert result.box_iou == pytest.approx(0.1)
-    assert result.centroid_error_m == pytest.approx(0.049)
+    mask = points_to_mask(grid, points)
+    assert mask.sum() == 32 and mask[9].sum() == 32
 
 
-def test_single_view_points_are_the_target_pixels_in_3d_inside_the_bin():
-    # A 4 x 4 camera looking along world +z at a wall 1 m away; the left half is the target.
-    intrinsics = CameraIntrinsics(width=4, height=4, fx=4.0, fy=4.0, cx=1.5, cy=1.5)
-    depth = np.ones((4, 4), np.float32)
-    probabilities = np.zeros((4, 4, 3), np.float32)
-    probabilities[:, :, 0] = 1.0
-    probabilities[:, :2, 0], probabilities[:, :2, 2] = 0.0, 1.0
-    points = single_view_points_W(depth, probabilities, intrinsics, RigidTransform(), 2, None)
-    assert points.shape == (8, 3)
-    np.testing.assert_allclose(points[:, 2], 1.0)
-    assert np.all(points[:, 0] < 0)  # image left (u < cx) is camera -x
+def _single_view_of_a_box():
+    """A crayola-sized box (label 2) on the floor of a 30 cm box grid, seen once from the front
+    and above; the truth and the map of that one frame."""
+    grid = VoxelGrid(RigidTransform([0.0, 0.0, 0.15]).GetAsMatrix4(), [0.3, 0.3, 0.3], 0.005)
+    X_WItem = RigidTransform([0.0, 0.0, 0.0175])
+    truth = TargetTruth(X_WItem=X_WItem, box_size_m=np.array([0.10, 0.075, 0.035]),
+                        p_WCenter=X_WItem.translation(), item_name="crayola_24_ct")
+    floor = SceneBox(RigidTransform([0.0, 0.0, -0.005]), np.array([0.3, 0.3, 0.01]), 0)
+    item = SceneBox(X_WItem, truth.box_size_m, 2)
+    intrinsics = CameraIntrinsics.from_fov_y(80, 60, np.deg2rad(45.0))
+    X_WC = look_at([0.5, 0.0, 0.35], [0.0, 0.0, 0.02])
+    frame = render_boxes([floor, item], intrinsics, X_WC, num_labels=4,
+                         true_label_probability=0.9)
+    view_map = single_view_map(grid, LabelMapConfig(num_labels=4), 2, frame.depth,
+                               frame.probabilities, intrinsics, RigidTransform(X_WC))
+    return view_map, truth, frame
+
+
+def test_single_view_map_goes_through_the_same_segment_completed_and_shell_only():
+    view_map, truth, frame = _single_view_of_a_box()
+    assert view_map.frames_integrated == 1
+    shell = measure_map_segment(view_map, 2, False, truth)
+    completed = measure_map_segment(view_map, 2, True, truth)
+    # One view sees the front and top faces only; the completion fills the solid under them.
+    assert 0.0 < shell.box_iou < completed.box_iou
+    assert completed.centroid_error_m < shell.centroid_error_m
+    assert target_pixel_count(frame.probabilities, 2) > 50
+    assert target_pixel_count(frame.probabilities, 3) == 0
+    empty = measure_map_segment(view_map, 3, True, truth)
+    assert empty.as_dict() == {"box_iou": None, "volume_iou": None, "centroid_error_m": None}
 
 
 @pytest.fixture(scope="module")

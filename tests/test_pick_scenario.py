@@ -38,12 +38,11 @@ def test_dumbbell_pick_end_to_end_writes_a_successful_measured_result(tmp_path):
     assert all(view["fused"] for view in views)
     assert set(views[0]) == {"t", "camera_speed", "fused", "box_iou", "volume_iou",
                              "centroid_error_m"}  # fmt: skip
-    final, baseline = result["final"], result["baseline_single_view"]
+    final = result["final"]
     assert final["box_iou"] >= 0.4
     assert final["volume_iou"] >= 0.5
-    assert final["box_iou"] >= 2 * baseline["box_iou"]
     assert final["centroid_error_m"] <= 0.010
-    assert final["centroid_error_m"] < baseline["centroid_error_m"]
+    _assert_like_for_like(result)
     # Views are captured in order, each with the camera still (below the fusion gate's speed).
     times = [view["t"] for view in views]
     assert times == sorted(times)
@@ -51,3 +50,32 @@ def test_dumbbell_pick_end_to_end_writes_a_successful_measured_result(tmp_path):
     assert math.isfinite(result["timings"]["total_wall_s"])
     lines = (tmp_path / "views.csv").read_text().splitlines()
     assert len(lines) == 13 and lines[0].startswith("view,t,camera_speed,fused,box_iou")
+
+
+def _assert_like_for_like(result: dict) -> None:
+    """The single view is scored like the map (completed and shell-only), chosen without ground
+    truth, and on the shell alone the views add up."""
+    views = result["views_detail"]
+    chosen = result["baseline_single_view"]
+    assert chosen["target_pixels"] == max(view["target_pixels"] for view in views)
+    assert result["baseline_single_view_shell"]["view"] == chosen["view"]
+    gt_best = result["baseline_single_view_gt_best"]
+    assert gt_best["box_iou"] == max(
+        view["baseline"]["box_iou"] for view in views if view["baseline"]["box_iou"] is not None
+    )
+    assert result["final_shell"]["box_iou"] > result["baseline_single_view_shell"]["box_iou"]
+    assert result["final_shell"]["box_iou"] < result["final"]["box_iou"]
+    assert result["controller_believed_success"] == result["success"]
+
+
+@pytest.mark.slow
+def test_tee_shirt_pick_with_the_shipped_fcn(tmp_path):
+    """The same pick with the shipped FCN segmenting every frame (no ground-truth labels)."""
+    scenario = load_scenario(SCENARIOS / "paper_tee_shirt.yaml")
+    options = PickOptions(output_dir=tmp_path, use_meshcat=False, show_progress=False)
+    result = run(scenario=scenario, options=options)
+    assert result["segmenter"] == "fcn"
+    assert result["success"], (result["failure_reason"], result["failure_detail"])
+    assert result["final"]["box_iou"] >= 0.4
+    assert result["final"]["centroid_error_m"] <= 0.010
+    _assert_like_for_like(result)
