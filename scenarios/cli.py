@@ -88,6 +88,22 @@ SUBCOMMANDS: list[Subcommand] = [
         add_arguments="add_perceive_arguments",
         handler="perceive_command",
     ),
+    Subcommand(
+        name="scenes",
+        help="write N random pick scenarios (random bin, target, clutter, drops, displaced shelf)",
+        module="shelfpick.scenarios.scene_generator",
+        add_arguments="add_scenes_arguments",
+        handler="scenes_command",
+    ),
+    Subcommand(
+        name="sweep",
+        help="pick many scenarios in parallel (local processes or Ray) and measure the system: "
+        "success rate with its interval, failure reasons, IU and centroid error; saves "
+        "sweep.json, sweep.csv, sweep.md and plots",
+        module="shelfpick.scenarios.sweep",
+        add_arguments="add_sweep_arguments",
+        handler="sweep_command",
+    ),
     # Append one Subcommand entry per further command, pointing at the module that implements it.
 ]
 

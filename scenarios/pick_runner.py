@@ -60,6 +60,7 @@ class PickOptions:
         show_progress: Show the progress (a bar on a terminal, sparse lines in a log).
         record_lcm: Also record the head camera and the joint state into this LCM log.
         scenario_file: Recorded in the result.
+        fcn_threads: torch threads of the FCN (1 when several picks share the cores).
     """
 
     output_dir: Path = Path("out/pick")
@@ -70,6 +71,7 @@ class PickOptions:
     show_progress: bool = True
     record_lcm: Path | None = None
     scenario_file: str = ""
+    fcn_threads: int = 2
 
 
 def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
@@ -141,7 +143,8 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
         meshcat = make_meshcat(scenario)
     recorder = LcmLogWriter(options.record_lcm) if options.record_lcm is not None else None
     systems = build_pick_diagram(
-        scenario, meshcat, options.segmenter, options.checkpoint, record_lcm=recorder
+        scenario, meshcat, options.segmenter, options.checkpoint, record_lcm=recorder,
+        fcn_threads=options.fcn_threads,
     )
     timings = {"build_s": time.perf_counter() - wall_start}
     station = systems.station

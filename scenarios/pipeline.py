@@ -110,10 +110,11 @@ def camera_intrinsics_for(scenario: Scenario) -> CameraIntrinsics:
 
 
 def perception_config_for(
-    scenario: Scenario, segmenter: str = "fcn", checkpoint: Path | None = None
+    scenario: Scenario, segmenter: str = "fcn", checkpoint: Path | None = None,
+    fcn_threads: int = 2,
 ) -> PerceptionConfig:
     """The PerceptionConfig of a scenario (``run`` and ``perceive`` use the same one, so a
-    replayed log fuses the same map)."""
+    replayed log fuses the same map); ``fcn_threads`` are the FCN's torch threads."""
     timing = None
     if scenario.camera_source.kind == "sim" or scenario.camera_source.sensor_timing_model:
         timing = CameraTimingConfig(
@@ -130,6 +131,7 @@ def perception_config_for(
         timing=timing,
         segmenter=segmenter,
         checkpoint_path=None if checkpoint is None else str(checkpoint),
+        num_threads=fcn_threads,
         localizer_period_s=LOCALIZER_PERIOD_S,
     )
 
@@ -223,6 +225,7 @@ def build_pick_diagram(
     segmenter: str = "fcn",
     checkpoint: Path | None = None,
     record_lcm=None,
+    fcn_threads: int = 2,
 ) -> PickSystems:
     """The whole pick as one diagram: station, camera source, perception, controller.
 
@@ -233,6 +236,7 @@ def build_pick_diagram(
         checkpoint: The FCN checkpoint (None: the shipped default).
         record_lcm: An ``LcmLogWriter`` (or a ``DrakeLcm``) the head camera's frames and the
             humanoid's joint state are published into every camera tick.
+        fcn_threads: torch threads of the FCN.
     """
     kind = resolve_segmenter(segmenter, checkpoint)
     if scenario.camera_source.kind == "replay":
@@ -267,7 +271,7 @@ def build_pick_diagram(
             scenario.camera_period_s, scenario.random_seed,
         )
     pipeline = add_pipeline(
-        builder, ports, scenario, perception_config_for(scenario, kind, checkpoint),
+        builder, ports, scenario, perception_config_for(scenario, kind, checkpoint, fcn_threads),
         humanoid_state=station_system.GetOutputPort("humanoid_state"),
         humanoid_desired_state=station_system.GetInputPort("humanoid_desired_state"),
         meshcat=meshcat,

@@ -6,7 +6,11 @@ from pathlib import Path
 import pytest
 
 from shelfpick.scenarios.pick_runner import add_pick_arguments
-from shelfpick.scenarios.pipeline import build_pick_diagram, resolve_segmenter
+from shelfpick.scenarios.pipeline import (
+    build_pick_diagram,
+    perception_config_for,
+    resolve_segmenter,
+)
 from shelfpick.scenarios.schema import load_scenario
 
 
@@ -52,3 +56,9 @@ def test_sensor_faults_sit_between_the_camera_and_perception_only_when_on():
         for name in ("color_image", "depth_image", "X_WC")
     }
     assert {system.get_name() for system, _ in sources} == {"sensor_faults"}
+
+
+def test_the_fcn_gets_the_threads_the_pick_asks_for():
+    scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "paper_dumbbell.yaml")
+    assert perception_config_for(scenario).num_threads == 2
+    assert perception_config_for(scenario, fcn_threads=1).num_threads == 1
