@@ -23,6 +23,13 @@ from shelfpick.models.shelf import BinBox, bin_inner_box_W
 _UPRIGHT_SHAPES = frozenset({"cylinder", "bottle", "cup", "sippy_cup"})
 _BOXY_SHAPES = frozenset({"box", "slab"})
 
+# How far above the floor (or the item below) a dropped item starts. The plant detects a contact
+# only once the bodies already overlap at the start of a time step, so an item landing at speed v
+# is first seen about v * time_step deep: from 1.5 cm (0.54 m/s) that is ~1 mm at 2 ms, and the
+# stiff item contact then throws light items back out faster than they came (an 18 g toothbrush
+# left bin_K over its 3 cm lip at 1.3 m/s). From 2 mm (0.2 m/s, ~0.4 mm) they land and stay.
+DROP_HEIGHT_M = 0.002
+
 
 def _resting_orientations(name: str, max_height_m: float) -> list[tuple[RotationMatrix, float]]:
     """Returns (R_BinItem before yaw, probability weight) choices that fit under max_height_m."""
@@ -40,7 +47,7 @@ def sample_drop_poses(
     rng: np.random.Generator,
     bin_box_W: BinBox,
     item_names: Sequence[str],
-    drop_height_m: float = 0.015,
+    drop_height_m: float = DROP_HEIGHT_M,
     margin_m: float = 0.008,
     max_tries: int = 300,
 ) -> list[RigidTransform]:
@@ -48,9 +55,11 @@ def sample_drop_poses(
 
     Each item lies on its largest face (or, for some, on its long edge or standing upright), with
     a random yaw, its bottom ``drop_height_m`` above the floor. Items are placed largest
-    footprint first; when the floor is full an item is stacked above the ones it overlaps. The
-    items' axis-aligned footprints (in the bin frame) never overlap at one level, with
-    ``margin_m`` clearance, and stay ``margin_m`` inside the walls.
+    footprint first; when the floor is full an item is stacked above the ones it overlaps, but
+    only where it would rest: its center over the footprint of a boxy item (box or slab, whose top
+    is flat) that is the highest of those. The items' axis-aligned footprints (in the bin frame)
+    never overlap at one level, with ``margin_m`` clearance, and stay ``margin_m`` inside the
+    walls.
 
     Args:
         rng: The random source (the only randomness).
@@ -76,7 +85,8 @@ def sample_drop_poses(
         range(len(item_names)),
         key=lambda i: -float(np.prod(item_half_extents_m(item_names[i])[:2])),
     )
-    placed: list[tuple[np.ndarray, np.ndarray]] = []  # (center, half extents) in the bin frame
+    # (center, half extents, flat top) of each placed item's box in the bin frame.
+    placed: list[tuple[np.ndarray, np.ndarray, bool]] = []
     poses: dict[int, RigidTransform] = {}
     max_height = 2 * half_bin[2] - drop_height_m - margin_m
     for i in order:
@@ -98,7 +108,7 @@ def _place_item(
     rng: np.random.Generator,
     name: str,
     half_bin: np.ndarray,
-    placed: list[tuple[np.ndarray, np.ndarray]],
+    placed: list[tuple[np.ndarray, np.ndarray, bool]],
     max_height: float,
     drop_height_m: float,
     margin_m: float,
@@ -128,20 +138,32 @@ def _place_item(
         xy = rng.uniform(-room, room)
         bottom = -half_bin[2] + drop_height_m
         overlapping = [
-            (c, h)
-            for c, h in placed
+            (c, h, flat)
+            for c, h, flat in placed
             if np.all(np.abs(xy - c[:2]) < h[:2] + half_aabb[:2] + margin_m)
         ]
         if overlapping:
-            if attempt < max_tries:
+            if attempt < max_tries or not _rests_on(xy, overlapping):
                 continue
-            bottom = max(c[2] + h[2] for c, h in overlapping) + drop_height_m
+            bottom = max(c[2] + h[2] for c, h, _ in overlapping) + drop_height_m
         center = np.array([xy[0], xy[1], bottom + half_aabb[2]])
         if center[2] + half_aabb[2] > half_bin[2] - margin_m:
             continue
-        placed.append((center, half_aabb))
+        placed.append((center, half_aabb, item_by_name(name).shape in _BOXY_SHAPES))
         return RigidTransform(R_BinItem, center)
     return None
+
+
+def _rests_on(xy: np.ndarray, overlapping: list[tuple[np.ndarray, np.ndarray, bool]]) -> bool:
+    """Whether an item centered at ``xy`` and stacked on ``overlapping`` would rest there.
+
+    The overlap test has a margin, so the highest overlapped item may not even be under the new
+    one; and a lying bottle or a ball gives no footing. Stacked on either, the item falls the
+    stack's height and, near the front, over the lip and out of the shelf. It rests when its
+    center lies over the footprint of the highest overlapped item and that item's top is flat.
+    """
+    c, h, flat = max(overlapping, key=lambda box: box[0][2] + box[1][2])
+    return flat and bool(np.all(np.abs(xy - c[:2]) <= h[:2]))
 
 
 def add_bin_contents(

@@ -44,9 +44,8 @@ NUM_NEIGHBOR_BINS: tuple[int, int] = (1, 2)
 MAX_SHELF_OFFSET_M = 0.05
 MAX_SHELF_YAW_DEG = 5.0
 # Dropped items (up to 7 in a bin, stacked when the floor is full, cylinders sampled standing
-# that may topple) need longer than the 1.0 s the paper scenarios use for items placed at rest:
-# over 20 generated scenes (seed 1, shelf and items only) the fastest item still moved at up to
-# 0.05 m/s after 1.0 s in 3 of them, and at most 0.007 m/s in all after 1.5 s.
+# that may topple) need longer to come to rest than the 1.0 s the paper scenarios give items
+# placed at rest.
 SETTLE_TIME_S = 1.5
 # Draws per scene before giving up. A crowded bin (7 items) accepts about 1 draw in 18 (their
 # footprints must fit 80% of the floor), so 1000 leaves a failure chance far below 1e-9.

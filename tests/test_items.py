@@ -18,7 +18,7 @@ from shelfpick.models.items import (
     item_spatial_inertia,
     item_url,
 )
-from shelfpick.models.scene import add_bin_contents, sample_drop_poses
+from shelfpick.models.scene import DROP_HEIGHT_M, add_bin_contents, sample_drop_poses
 from shelfpick.models.shelf import add_shelf, bin_inner_box_W
 
 X_WSHELF = RigidTransform([0.3, -0.1, 0.0])
@@ -137,9 +137,45 @@ def test_sample_drop_poses_inside_bin_and_apart():
     for name, X_WItem in zip(names, poses, strict=True):
         corners_W = _item_corners_W(name, X_WItem)
         assert box_W.contains(corners_W).all(), name
-        assert corners_W[:, 2].min() >= floor_z + 0.01 - 1e-9  # a little above the floor
+        assert corners_W[:, 2].min() >= floor_z + DROP_HEIGHT_M - 1e-9  # a little above the floor
     with pytest.raises(ValueError, match="does not fit"):
         sample_drop_poses(rng, box_W, ["kleenex_paper_towels"] * 12)
+
+
+def test_stacked_drop_poses_rest_on_a_flat_top_under_their_center():
+    box_W = bin_inner_box_W("bin_H", X_WSHELF)
+    names = [
+        "kleenex_tissue_box",
+        "up_glucose_bottle",
+        "cherokee_easy_tee_shirt",
+        "rawlings_baseball",
+        "elmers_washable_no_run_school_glue",
+        "crayola_24_ct",
+        "dove_beauty_bar",
+    ]
+    num_stacked = 0
+    for seed in range(8):
+        poses = sample_drop_poses(np.random.default_rng(seed), box_W, names)
+        boxes = []  # (catalog name, AABB lower corner, upper corner) in the bin frame
+        for name, X_WItem in zip(names, poses, strict=True):
+            X_BinItem = box_W.X_ShelfBin.inverse() @ X_WItem
+            half = np.abs(X_BinItem.rotation().matrix()) @ item_half_extents_m(name)
+            boxes.append((name, X_BinItem.translation() - half, X_BinItem.translation() + half))
+        for name, lower, upper in boxes:
+            if lower[2] < -box_W.half_size_m[2] + DROP_HEIGHT_M + 1e-6:
+                continue  # on the floor
+            num_stacked += 1
+            center = (lower + upper) / 2
+            supports = [
+                other
+                for other, other_lower, other_upper in boxes
+                if abs(other_upper[2] + DROP_HEIGHT_M - lower[2]) < 1e-9
+                and np.all(other_lower[:2] <= center[:2])
+                and np.all(center[:2] <= other_upper[:2])
+            ]
+            assert supports, (seed, name)
+            assert all(item_by_name(other).shape in ("box", "slab") for other in supports)
+    assert num_stacked > 0  # the bin is crowded enough to stack
 
 
 def test_dropped_items_come_to_rest_inside_the_bin():
