@@ -144,22 +144,22 @@ def success_table(groups: dict[str, dict], title: str) -> str:
 
 
 def scenes_markdown(rows: list[dict]) -> str:
-    """One line per scene."""
+    """One line per scene: the pick, and the target segment's box IU and centroid error for the
+    multi-view map and the single view, each completed and shell-only (like for like)."""
     lines = [
-        "| scene | bin | target | pick | believed done | box IU | volume IU | centroid error "
-        "| single view: box IU, centroid error | wall | sim |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| scene | bin | target | pick | believed done | box IU: map, map shell, view, view shell "
+        "| centroid error [mm]: map, map shell, view, view shell | wall | sim |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    prefixes = ("", "shell_", "single_view_", "single_view_shell_")
     for row in rows:
         pick = "success" if row["success"] else f"FAILED ({row['failure_reason']})"
         believed = {True: "yes", False: "no", None: "n/a"}[row["controller_believed_success"]]
+        box = ", ".join(_fmt(row[f"{prefix}box_iou"]) for prefix in prefixes)
+        error = ", ".join(_fmt(row[f"{prefix}centroid_error_m"], 1000, 1) for prefix in prefixes)
         lines.append(
             f"| {row['scene']} | {row['bin'] or 'n/a'} | {row['target'] or 'n/a'} | {pick} | "
-            f"{believed} | {_fmt(row['box_iou'])} | {_fmt(row['volume_iou'])} | "
-            f"{_fmt(row['centroid_error_m'], 1000, 1, ' mm')} | "
-            f"{_fmt(row['single_view_box_iou'])}, "
-            f"{_fmt(row['single_view_centroid_error_m'], 1000, 1, ' mm')} | "
-            f"{_fmt(row['wall_s'], digits=0, unit=' s')} | "
+            f"{believed} | {box} | {error} | {_fmt(row['wall_s'], digits=0, unit=' s')} | "
             f"{_fmt(row['sim_time_s'], digits=1, unit=' s')} |"
         )
     return "\n".join(lines) + "\n"
