@@ -23,6 +23,7 @@ import argparse
 import collections
 import dataclasses
 import hashlib
+import json
 import multiprocessing
 import multiprocessing.connection
 import shlex
@@ -57,6 +58,7 @@ from shelfpick.scenarios.sweep_worker import (
 from shelfpick.systems.perception_diagram import SEGMENTERS
 
 ENGINES = ("local", "ray")
+SWEEP_JSON = "sweep.json"
 SCENES_DIR = "scenes"
 # Threads per worker: each pick gets one CPU (a sweep's parallelism is its workers).
 WORKER_THREADS = 1
@@ -215,6 +217,9 @@ def run_sweep(scenarios: Sequence[str | Path], options: SweepOptions) -> dict:
     finally:
         progress.close()
     ordered = [rows[path.stem] for path in paths]
+    wall_s = time.perf_counter() - start
+    invocation = {"command": options.command, "engine": options.engine, "jobs": options.jobs,
+                  "wall_s": wall_s, "picked": len(tasks), "reused": len(paths) - len(tasks)}
     sweep = {
         "command": options.command,
         "engine": options.engine,
@@ -225,11 +230,24 @@ def run_sweep(scenarios: Sequence[str | Path], options: SweepOptions) -> dict:
         "max_sim_time_s": options.max_sim_time_s,
         "scene_function": options.scene_function,
         "worker_threads": WORKER_THREADS,
+        # A resumed sweep keeps the record of the invocations that picked its scenes.
+        "invocations": [*_earlier_invocations(Path(options.out_dir)), invocation],
         "rows": ordered,
-        "summary": summarize(ordered, sweep_wall_s=time.perf_counter() - start),
+        "summary": summarize(ordered, sweep_wall_s=wall_s),
     }
     write_outputs(Path(options.out_dir), sweep)
     return sweep
+
+
+def _earlier_invocations(out_dir: Path) -> list[dict]:
+    """The ``invocations`` of the sweep.json an earlier run left in ``out_dir`` (none if there
+    is none, or it cannot be read)."""
+    try:
+        earlier = json.loads((out_dir / SWEEP_JSON).read_text())
+    except (OSError, ValueError):
+        return []
+    invocations = earlier.get("invocations") if isinstance(earlier, dict) else None
+    return list(invocations) if isinstance(invocations, list) else []
 
 
 def _plan_scene(path: Path, scenes_dir: Path, options: SweepOptions):

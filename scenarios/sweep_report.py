@@ -112,6 +112,12 @@ def summary_markdown(sweep: dict) -> str:
         f"| sweep wall time | {_fmt(summary['sweep_wall_s'], digits=0, unit=' s')} with "
         f"{sweep['jobs']} job(s), engine {sweep['engine']} |",
     ]
+    for index, run in enumerate(sweep.get("invocations", [])[:-1]):
+        lines.append(
+            f"| earlier invocation {index + 1} | {_fmt(run['wall_s'], digits=0, unit=' s')} with "
+            f"{run['jobs']} job(s), engine {run['engine']}: {run['picked']} picked, "
+            f"{run['reused']} reused |"
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -297,6 +297,9 @@ def test_a_resumed_sweep_runs_only_the_missing_and_the_changed_scenes(tmp_path):
     ]
     assert second["rows"][3]["scenario_sha256"] != first["rows"][3]["scenario_sha256"]
     assert second["summary"]["reused"] == 2
+    # Both invocations are on record, with what each picked.
+    assert [(run["picked"], run["reused"]) for run in second["invocations"]] == [(4, 0), (2, 2)]
+    assert "earlier invocation 1" in (out / "sweep.md").read_text()
 
 
 def test_local_worker_runs_each_pick_on_one_thread(tmp_path):
