@@ -18,8 +18,8 @@ CHROMIUM_CANDIDATES = ("/usr/bin/chromium", "chromium", "chromium-browser", "goo
 WINDOW_SIZE = (1024, 768)
 # Pixels whose color changes by more than this (max over channels, 0..255) count as changed.
 CHANGED_THRESHOLD = 24
-SCREENSHOT_TRIES = 3
-SCREENSHOT_TIMEOUT_S = 90
+SCREENSHOT_TRIES = 5
+SCREENSHOT_TIMEOUT_S = 60
 
 
 def _find_chromium() -> str | None:
