@@ -133,16 +133,6 @@ def target_truth(station, plant_context, instance_name: str) -> TargetTruth:
     )
 
 
-def points_to_mask(grid, points_W: np.ndarray) -> np.ndarray:
-    """(nx, ny, nz) bool: the voxels of ``grid`` holding at least one of the points."""
-    mask = np.zeros(grid.num_voxels, dtype=bool)
-    points_W = np.asarray(points_W, dtype=np.float32).reshape(-1, 3)
-    if len(points_W):
-        flat, _ = grid.points_to_voxels(points_W)
-        mask[flat] = True
-    return mask.reshape(grid.shape)
-
-
 def measure_segment(grid, mask: np.ndarray, centroid_W, truth: TargetTruth) -> SegmentMeasures:
     """Box IU, volume IU and centroid error of a voxel segment against the truth."""
     if not np.any(mask):
@@ -469,6 +459,12 @@ def _baseline_entry(view: dict | None, key: str) -> dict:
         return {"box_iou": None, "volume_iou": None, "centroid_error_m": None, "view": None,
                 "target_pixels": None}
     return {**view[key], "view": view["view"], "target_pixels": view["target_pixels"]}
+
+
+def true_target_bin_box(scenario):
+    """The target bin's true inner box in world (the single-view baseline's clip box before the
+    first fused frame): ground truth, so it lives with the measurement."""
+    return bin_inner_box_W(scenario.target.bin, scenario.X_WShelf_rigid())
 
 
 def read_port(system, port_name: str, root_context):

@@ -19,7 +19,13 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from shelfpick.progress import Progress
-from shelfpick.scenarios.measurement import NAN_MEASURES, VIEW_KEYS, PickMeasurer, read_port
+from shelfpick.scenarios.measurement import (
+    NAN_MEASURES,
+    VIEW_KEYS,
+    PickMeasurer,
+    read_port,
+    true_target_bin_box,
+)
 from shelfpick.scenarios.outputs import (
     OutputWriter,
     plot_iou_vs_time,
@@ -31,7 +37,6 @@ from shelfpick.scenarios.pipeline import (
     PickSystems,
     build_pick_diagram,
     make_meshcat,
-    true_target_bin_box,
 )
 from shelfpick.scenarios.scenario_args import add_scenario_arguments, scenario_from_args
 from shelfpick.scenarios.schema import Scenario

@@ -25,7 +25,6 @@ import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 
-from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.checkerboard_localization import rendered_image_intrinsics
 from shelfpick.perception.segmenter import DEFAULT_CHECKPOINT
@@ -325,9 +324,3 @@ def build_perceive_diagram(
     return PerceiveSystems(
         diagram=diagram, source=source, perception=pipeline.perception, camera_source=config
     )
-
-
-def true_target_bin_box(scenario: Scenario):
-    """The target bin's true inner box in world (measurement only: the single-view baseline's
-    clip box)."""
-    return bin_inner_box_W(scenario.target.bin, scenario.X_WShelf_rigid())

@@ -16,7 +16,6 @@ from shelfpick.scenarios.measurement import (
     measure_map_segment,
     measure_segment,
     points_inside_item,
-    points_to_mask,
     single_view_map,
     target_pixel_count,
 )
@@ -75,15 +74,6 @@ def test_perfect_segment_scores_one_and_half_a_segment_scores_a_half():
     assert half.centroid_error_m == pytest.approx(0.025)
     empty = measure_segment(grid, np.zeros_like(in_box), None, truth)
     assert np.isnan(empty.box_iou) and empty.as_dict()["box_iou"] is None
-
-
-def test_points_to_mask_marks_the_voxels_holding_points():
-    grid, _, _ = grid_and_truth()
-    # The box's +x face (x = 0.05 - 1 mm) only -> one voxel layer of 8 x 4 voxels.
-    ys, zs = np.meshgrid(np.linspace(-0.035, 0.035, 8), np.linspace(-0.015, 0.015, 4))
-    points = np.column_stack([np.full(ys.size, 0.049), ys.ravel(), zs.ravel()])
-    mask = points_to_mask(grid, points)
-    assert mask.sum() == 32 and mask[9].sum() == 32
 
 
 def _single_view_of_a_box():
