@@ -1,4 +1,5 @@
-"""Label map integration speed against OctoMap, on one realistic 640x480 frame of a shelf bin.
+"""Label map integration speed against its peers (OctoMap, Open3D), on realistic 640x480 frames of a
+shelf bin.
 
 Scene: a bin 0.45 m deep, 0.30 m wide and 0.30 m high (the clip box) with a floor, back and side
 walls and a ceiling (label 0) whose inner faces lie 1 mm inside the clip box, and five items on
@@ -8,30 +9,40 @@ a point in the bin (97 %; the rest hit the walls just outside the clip box). Eac
 camera by up to 1 cm and 1 degree. The probability image is a 40-channel softmax of noise plus a
 bump on each pixel's true label, drawn anew per frame.
 
-Cases (ours with ``integrate_frame`` from depth + probabilities + pose, registration included;
-OctoMap on the same frame's 307,200 world points, already converted to float64):
+Ours: ``integrate_frame`` from depth + probabilities + pose, registration included. Peers (see
+``map_peers.py``), on the same frames, their inputs prepared outside the timed region (world
+points as float64, Open3D images and poses as tensors):
 
 * ``a_target_1mm``: target-only map, 1 mm voxels, no carving, log-odds only (``count_hits``
-  off, like OctoMap's tree; hit counting adds one random memory access per hit voxel, about
-  10 % here), vs ``OcTree.updateNodes``.
-* ``b_labels40_5mm_carve``: 40 labels, 5 mm, projective carving, vs
-  ``OcTree.insertPointCloud`` (ray casting from the camera origin, binary occupancy).
+  off, like OctoMap's tree). Peers: ``OcTree.updateNodes(points, True)``, one binary hit per
+  point (a different map), and ``OcTree.updateNode(center, log_odds)`` once per hit voxel with
+  our map's own per-voxel increments (``frame_hit_log_odds``, computed outside the timed region):
+  the same map as ours, checked (``same_map_max_abs_difference`` over our observed voxels).
+  Each with ``lazy_eval`` off and on (then ``updateInnerOccupancy()`` once per frame). Every
+  OctoMap tree gets our clamping thresholds and miss probability.
+* ``b_labels40_5mm_carve``: 40 labels, 5 mm, projective carving. Peers: ``insertPointCloud``
+  (ray casting from the camera origin, one binary occupancy) in seven configurations, fastest
+  included (``discretize=True``, the bounding-box limit set to the clip box, the points cropped
+  to it), and Open3D's ``VoxelBlockGrid`` (CPU, block resolution 8: TSDF + weight, and the same
+  with a 40-channel float32 attribute, which its ``integrate`` allocates but does not fuse).
+  Against Open3D's one channel, ours is also timed keeping one (a target-only map, carving):
+  ``ours_one_channel_ms_per_frame``, ``one_channel_ratio_vs_open3d_tsdf``.
 * ``c_labels40_10mm_carve``: the same at 10 mm.
 
-OctoMap is timed two ways, both leaving its tree query-ready after each frame as ours is:
-``lazy_eval=False`` (the default call; ``octomap_ms_per_frame`` and ``ratio``) and
-``lazy_eval=True`` followed by ``updateInnerOccupancy()`` (``octomap_lazy_eval_ms_per_frame``,
-``ratio_lazy_eval``); ``ratio`` = OctoMap / ours. Ours runs before and after OctoMap, and its
-median is over both runs, to even out a drift of the (shared) machine's load.
-
-Each frame is also timed in thread CPU time (``time.thread_time``: ``cpu_ms_per_frame``,
-``octomap_cpu_ms_per_frame``, ``cpu_ratio``), which leaves out the time a loaded machine spends
-running other processes. The numba kernels of the map are compiled (or loaded from numba's disk
-cache) once per process before the timed frames, like a warm-up frame, and that time is reported
-apart (``jit_warmup_ms``), not in the per-frame figures.
+``ratio`` = peer / ours per frame (median wall time); ``cpu_ratio`` the same in thread CPU time
+(``time.thread_time``, which leaves out the time a loaded machine spends running other
+processes). Each case reports ``ratio_vs_fastest_peer`` (against the peer configuration of least
+wall time), ``ratio_vs_fastest_octomap``, and ``ratio_vs_same_map_octomap`` (a) or
+``ratio_vs_open3d_tsdf`` (b, c), with their CPU counterparts. Every process runs OpenMP with one
+thread unless ``OMP_NUM_THREADS`` is set (ours is single-threaded; ``process_cpu_ms_per_frame``
+shows any peer thread). Ours runs before and after the peers and its median is over both runs,
+to even out a drift of the (shared) machine's load. The numba kernels of the map are compiled
+(or loaded from numba's disk cache) once per process before the timed frames, like a warm-up
+frame, and that time is reported apart (``jit_warmup_ms``). Open3D is optional (the ``bench``
+extra): without it the output says so and the rest runs.
 
 Each case runs in its own subprocess. ``peak_rss_mb`` (``resource.getrusage`` max RSS) is read
-after our map has taken all frames and before OctoMap is imported: that case's own peak,
+after our map has taken all frames and before any peer is imported: that case's own peak,
 synthetic frames included; ``baseline_rss_mb`` is the same process just before the map is built.
 ``--ray-sampling-frames K`` also times carving by numpy ray sampling (the alternative to the
 projective pass) on K frames.
@@ -45,12 +56,14 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import resource
 import statistics
 import subprocess
 import sys
 import time
 
+import map_peers
 import numpy as np
 
 from shelfpick.perception._map_kernels import compile_kernels
@@ -63,7 +76,7 @@ from shelfpick.perception.camera_model import (
     render_boxes,
 )
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
-from shelfpick.perception.map_integrator import integrate_frame
+from shelfpick.perception.map_integrator import frame_hit_log_odds, integrate_frame
 
 TARGET_LABEL = 5
 CASES = {
@@ -72,13 +85,30 @@ CASES = {
             "voxel_size_m": 0.001,
             "target_only": True,
             "carve_free_space": False,
-            # Log-odds alone, as OctoMap's tree keeps them (hit counting on: see the docstring).
+            # Log-odds alone, as OctoMap's tree keeps them (hit counting adds one random memory
+            # access per hit voxel, about 10 % here).
             "count_hits": False,
         },
-        "octomap": "updateNodes",
+        "peers": "update",
     },
-    "b_labels40_5mm_carve": {"config": {"voxel_size_m": 0.005}, "octomap": "insertPointCloud"},
-    "c_labels40_10mm_carve": {"config": {"voxel_size_m": 0.01}, "octomap": "insertPointCloud"},
+    "b_labels40_5mm_carve": {"config": {"voxel_size_m": 0.005}, "peers": "insert"},
+    "c_labels40_10mm_carve": {"config": {"voxel_size_m": 0.01}, "peers": "insert"},
+}
+# What each peer does, against ours (see map_peers.py).
+PEER_WORK = {
+    "updateNodes": "OctoMap updateNodes: one binary hit per point (a different map)",
+    "updateNodes_lazy": "the same, lazy_eval + updateInnerOccupancy per frame",
+    "same_map_updateNode": "OctoMap updateNode per hit voxel with our log-odds (the same map)",
+    "same_map_updateNode_lazy": "the same, lazy_eval + updateInnerOccupancy per frame",
+    "insertPointCloud_default": "OctoMap insertPointCloud: a ray per point, binary occupancy",
+    "insertPointCloud_lazy": "the same, lazy_eval + updateInnerOccupancy per frame",
+    "insertPointCloud_discretize": "discretize=True: a ray per distinct end voxel",
+    "insertPointCloud_discretize_lazy": "discretize=True, lazy_eval + updateInnerOccupancy",
+    "insertPointCloud_discretize_bbx": "discretize=True, bounding-box limit = the clip box",
+    "insertPointCloud_discretize_bbx_lazy": "discretize=True, the box limit, lazy_eval",
+    "insertPointCloud_discretize_crop": "discretize=True, points cropped to the clip box",
+    "open3d_tsdf": "Open3D VoxelBlockGrid TSDF + weight (one channel, a band of 8 voxels)",
+    "open3d_tsdf_label40": "the same with a 40-channel attribute allocated, not fused",
 }
 
 NUM_LABELS = 40
@@ -249,27 +279,88 @@ def time_ray_sampling(label_map, frames, num_frames):
     return seconds
 
 
-def time_octomap(method, voxel_size_m, frames, lazy_eval):
-    """OctoMap on the frames' world points; returns the per-frame wall and CPU times."""
-    # Optional (a dev dependency), and imported only after our map's peak memory is read.
-    import octomap
+def time_peers(name, config, frames, X_WBin):
+    """Every peer configuration of a case; returns ``(PeerTimes by peer, notes)``."""
+    peers, notes = {}, {}
+    if CASES[name]["peers"] == "update":
+        for suffix, lazy_eval in (("", False), ("_lazy", True)):
+            peers["updateNodes" + suffix] = map_peers.time_octomap_update_nodes(
+                config, frames, INTRINSICS, lazy_eval
+            )
+        # Our map's own per-voxel increments, computed (not applied) by a map of the case.
+        binning_map = LabelOccupancyMap(X_WBin, BIN_SIZE_M, config, target_label=TARGET_LABEL)
+        probabilities = ProbabilityImages()
+        frame_updates = []
+        for index, X_WC in enumerate(frames.poses):
+            image = probabilities.make(frames.label_images[index], index)
+            voxels, delta = frame_hit_log_odds(
+                binning_map, frames.depths[index], image, INTRINSICS, X_WC
+            )
+            centers_W = binning_map.grid.centers_W(voxels).astype(np.float64)
+            frame_updates.append((centers_W, delta[:, 0]))
+        del binning_map
+        for suffix, lazy_eval in (("", False), ("_lazy", True)):
+            peers["same_map_updateNode" + suffix], tree = map_peers.time_octomap_same_map(
+                config, frame_updates, lazy_eval
+            )
+        notes["same_map_tree"] = tree
+        return peers, notes
+    for config_name in map_peers.INSERT_CONFIGS:
+        peers["insertPointCloud_" + config_name] = map_peers.time_octomap_insert(
+            config_name, config, frames, INTRINSICS, X_WBin, BIN_SIZE_M
+        )
+    open3d, why = map_peers.open3d_status()
+    notes["open3d"] = why or f"open3d {open3d.__version__}"
+    if open3d is not None:
+        for suffix, channels in (("", 0), ("_label40", NUM_LABELS)):
+            peers["open3d_tsdf" + suffix], notes["open3d_tsdf" + suffix] = map_peers.time_open3d(
+                open3d, config.voxel_size_m, frames, INTRINSICS, channels
+            )
+    return peers, notes
 
-    tree = octomap.OcTree(voxel_size_m)
-    times, cpu_times = [], []
-    for index, X_WC in enumerate(frames.poses):
-        points_W, _ = depth_image_to_points_W(frames.depths[index], INTRINSICS, X_WC)
-        points_W = np.ascontiguousarray(points_W, dtype=np.float64)
-        origin = np.ascontiguousarray(X_WC[:3, 3], dtype=np.float64)
-        start, cpu_start = time.perf_counter(), time.thread_time()
-        if method == "updateNodes":
-            tree.updateNodes(points_W, True, lazy_eval=lazy_eval)
-        else:
-            tree.insertPointCloud(points_W, origin, maxrange=-1.0, lazy_eval=lazy_eval)
-        if lazy_eval:
-            tree.updateInnerOccupancy()  # query-ready after each frame, as our map is
-        cpu_times.append(time.thread_time() - cpu_start)
-        times.append(time.perf_counter() - start)
-    return times, cpu_times
+
+def peer_summaries(peers, ms_per_frame, cpu_ms_per_frame):
+    """Each peer's median times and ratios (peer / ours)."""
+    summaries = {}
+    for peer, times in peers.items():
+        wall_ms = 1e3 * statistics.median(times.wall_s)
+        cpu_ms = 1e3 * statistics.median(times.cpu_s)
+        summaries[peer] = {
+            "ms_per_frame": wall_ms,
+            "cpu_ms_per_frame": cpu_ms,
+            "process_cpu_ms_per_frame": 1e3 * statistics.median(times.process_cpu_s),
+            "ratio": wall_ms / ms_per_frame,
+            "cpu_ratio": cpu_ms / cpu_ms_per_frame,
+            "work": PEER_WORK[peer],
+        }
+    return summaries
+
+
+def comparison_ratios(name, summaries):
+    """The case's headline ratios: against the fastest peer, the fastest OctoMap call, and the
+    same-map OctoMap call (a) or Open3D's TSDF-only integration (b, c). Each names the peer
+    configuration of least wall time, and of least CPU time for the CPU ratio."""
+    groups = {
+        "fastest_peer": lambda peer: True,
+        "fastest_octomap": lambda peer: not peer.startswith("open3d"),
+    }
+    if CASES[name]["peers"] == "update":
+        groups["same_map_octomap"] = lambda peer: peer.startswith("same_map")
+    else:
+        groups["open3d_tsdf"] = lambda peer: peer == "open3d_tsdf"
+    ratios = {}
+    for group, member in groups.items():
+        candidates = [peer for peer in summaries if member(peer)]
+        if not candidates:
+            ratios[group] = None
+            continue
+        by_wall = min(candidates, key=lambda peer: summaries[peer]["ms_per_frame"])
+        by_cpu = min(candidates, key=lambda peer: summaries[peer]["cpu_ms_per_frame"])
+        ratios[group] = by_wall
+        ratios["ratio_vs_" + group] = summaries[by_wall]["ratio"]
+        ratios[group + "_by_cpu"] = by_cpu
+        ratios["cpu_ratio_vs_" + group] = summaries[by_cpu]["cpu_ratio"]
+    return ratios
 
 
 def run_case(name, num_frames, ray_sampling_frames=0):
@@ -291,47 +382,118 @@ def run_case(name, num_frames, ray_sampling_frames=0):
     compile_kernels()
     jit_warmup_s = time.perf_counter() - start
 
-    # Ours first, alone: its peak memory is read before OctoMap is even imported.
+    # Ours first, alone: its peak memory is read before any peer is even imported.
     label_map, ours_s, ours_cpu_s = time_ours(X_WBin, config, frames, probabilities)
     ours_rss = peak_rss_mb()
     target_voxels = int(label_map.occupied_flat_indices(TARGET_LABEL).size)
     ray_sampling_s = time_ray_sampling(label_map, frames, ray_sampling_frames)
     del label_map
 
-    eager_s, eager_cpu_s = time_octomap(case["octomap"], config.voxel_size_m, frames, False)
-    lazy_s, _ = time_octomap(case["octomap"], config.voxel_size_m, frames, True)
-    # Ours again after OctoMap: the median over both runs evens out a drift of the machine's load.
+    # Against Open3D's one channel, ours also keeps one (the target's), carving as before.
+    one_channel = dataclasses.replace(config, target_only=True)
+    measure_one_channel = case["peers"] == "insert"
+    if measure_one_channel:
+        one_channel_times = time_ours(X_WBin, one_channel, frames, probabilities)[1:]
+    peers, notes = time_peers(name, config, frames, X_WBin)
+    # Ours again after the peers: the median over both runs evens out a drift of the load.
+    if measure_one_channel:
+        again = time_ours(X_WBin, one_channel, frames, probabilities)[1:]
+        one_channel_times = [a + b for a, b in zip(one_channel_times, again, strict=True)]
     label_map, ours_again_s, ours_again_cpu_s = time_ours(X_WBin, config, frames, probabilities)
     ours_s += ours_again_s
     ours_cpu_s += ours_again_cpu_s
 
     ms_per_frame = 1e3 * statistics.median(ours_s)
-    octomap_ms = 1e3 * statistics.median(eager_s)
-    octomap_lazy_ms = 1e3 * statistics.median(lazy_s)
-    return {
+    cpu_ms_per_frame = 1e3 * statistics.median(ours_cpu_s)
+    summaries = peer_summaries(peers, ms_per_frame, cpu_ms_per_frame)
+    result = {
         "ms_per_frame": ms_per_frame,
-        "octomap_ms_per_frame": octomap_ms,
-        "ratio": octomap_ms / ms_per_frame,
+        "cpu_ms_per_frame": cpu_ms_per_frame,
+        **comparison_ratios(name, summaries),
+        "peers": summaries,
         "peak_rss_mb": ours_rss,
-        "octomap_lazy_eval_ms_per_frame": octomap_lazy_ms,
-        "ratio_lazy_eval": octomap_lazy_ms / ms_per_frame,
         "baseline_rss_mb": baseline_rss,
-        "octomap_peak_rss_mb": peak_rss_mb(),
+        "peers_peak_rss_mb": peak_rss_mb(),
         "frames": num_frames,
         "points_per_frame": num_points,
         "fraction_points_in_clip_box": fraction_in_box,
         "voxels": int(label_map.grid.num_voxels),
         "target_voxels_occupied": target_voxels,
-        "cpu_ms_per_frame": 1e3 * statistics.median(ours_cpu_s),
-        "octomap_cpu_ms_per_frame": 1e3 * statistics.median(eager_cpu_s),
-        "cpu_ratio": statistics.median(eager_cpu_s) / statistics.median(ours_cpu_s),
         "ours_ms_first_frame": 1e3 * ours_s[0],
         "jit_warmup_ms": 1e3 * jit_warmup_s,
         "ray_sampling_carve_ms": (
             1e3 * statistics.median(ray_sampling_s) if ray_sampling_s else None
         ),
-        "octomap_method": case["octomap"],
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
     }
+    if "same_map_tree" in notes:
+        largest, missing = map_peers.same_map_difference(notes["same_map_tree"], label_map)
+        result["same_map_max_abs_difference"] = largest
+        result["same_map_observed_voxels_without_node"] = missing
+        result["same_map_voxels_compared"] = int(np.count_nonzero(label_map.observed))
+    for key in ("open3d", "open3d_tsdf", "open3d_tsdf_label40"):
+        if key in notes:
+            result[key if key == "open3d" else key + "_grid"] = notes[key]
+    if measure_one_channel:
+        result.update(one_channel_figures(*one_channel_times, summaries))
+    return result
+
+
+def one_channel_figures(wall_s, cpu_s, summaries):
+    """Our one-channel map's median times, and its ratios to Open3D's TSDF when it ran."""
+    figures = {
+        "ours_one_channel_ms_per_frame": 1e3 * statistics.median(wall_s),
+        "ours_one_channel_cpu_ms_per_frame": 1e3 * statistics.median(cpu_s),
+    }
+    if "open3d_tsdf" in summaries:
+        tsdf = summaries["open3d_tsdf"]
+        figures["one_channel_ratio_vs_open3d_tsdf"] = (
+            tsdf["ms_per_frame"] / figures["ours_one_channel_ms_per_frame"]
+        )
+        figures["one_channel_cpu_ratio_vs_open3d_tsdf"] = (
+            tsdf["cpu_ms_per_frame"] / figures["ours_one_channel_cpu_ms_per_frame"]
+        )
+    return figures
+
+
+def print_case(name, result):
+    """One case's table: ours, then every peer configuration."""
+    print(f"\n{name}: {result['voxels']} voxels")
+    header = f"{'':<38}{'ms':>9}{'cpu ms':>9}{'ratio':>9}{'cpu ratio':>11}  work"
+    print(header)
+    print("-" * 110)
+    print(f"{'ours':<38}{result['ms_per_frame']:>9.1f}{result['cpu_ms_per_frame']:>9.1f}")
+    for peer, summary in result["peers"].items():
+        print(
+            f"{peer:<38}{summary['ms_per_frame']:>9.1f}{summary['cpu_ms_per_frame']:>9.1f}"
+            f"{summary['ratio']:>8.1f}x{summary['cpu_ratio']:>10.1f}x  {summary['work']}"
+        )
+    for group in ("fastest_peer", "fastest_octomap", "same_map_octomap", "open3d_tsdf"):
+        if result.get(group):
+            print(
+                f"  vs {group}: {result['ratio_vs_' + group]:.1f}x ({result[group]}), cpu "
+                f"{result['cpu_ratio_vs_' + group]:.1f}x ({result[group + '_by_cpu']})"
+            )
+    if "same_map_max_abs_difference" in result:
+        print(
+            f"  same map: OctoMap's log-odds differ from ours by at most "
+            f"{result['same_map_max_abs_difference']:.2e} over {result['same_map_voxels_compared']}"
+            f" observed voxels ({result['same_map_observed_voxels_without_node']} without a node)"
+        )
+    if "ours_one_channel_ms_per_frame" in result:
+        line = (
+            f"  ours with one channel (target only, carving): "
+            f"{result['ours_one_channel_ms_per_frame']:.1f} ms, cpu "
+            f"{result['ours_one_channel_cpu_ms_per_frame']:.1f} ms"
+        )
+        if "one_channel_ratio_vs_open3d_tsdf" in result:
+            line += (
+                f"; vs open3d_tsdf {result['one_channel_ratio_vs_open3d_tsdf']:.1f}x, cpu "
+                f"{result['one_channel_cpu_ratio_vs_open3d_tsdf']:.1f}x"
+            )
+        print(line)
+    if "open3d" in result:
+        print(f"  Open3D: {result['open3d']}")
 
 
 def main():
@@ -354,39 +516,34 @@ def main():
         print(json.dumps(result))
         return
 
+    # The peers' OpenMP loops on one thread, as ours runs, unless the caller says otherwise.
+    environment = dict(os.environ)
+    environment.setdefault("OMP_NUM_THREADS", "1")
     results = {}
     for name in args.only or CASES:
         command = [sys.executable, __file__, "--case", name, "--frames", str(args.frames)]
         command += ["--ray-sampling-frames", str(args.ray_sampling_frames)]
-        output = subprocess.run(command, check=True, capture_output=True, text=True).stdout
+        output = subprocess.run(
+            command, check=True, capture_output=True, text=True, env=environment
+        ).stdout
         results[name] = json.loads(output.strip().splitlines()[-1])
 
     any_result = next(iter(results.values()))
     print(
         f"{any_result['points_per_frame']} points/frame "
         f"({100 * any_result['fraction_points_in_clip_box']:.1f}% in the clip box), "
-        f"median over {args.frames} frames; ratio = OctoMap / ours"
+        f"median over {args.frames} frames; ratio = peer / ours (wall), cpu ratio the same in "
+        f"thread CPU time; OMP_NUM_THREADS={any_result['omp_num_threads']}"
     )
-    header = (
-        f"{'case':<24}{'ours ms':>9}{'octomap ms':>12}{'ratio':>8}{'peak RSS MB':>13}"
-        f"{'| lazy_eval ms':>15}{'ratio':>8}{'| cpu ms':>10}{'octomap':>9}{'ratio':>8}"
-    )
-    print(header)
-    print("-" * len(header))
     for name, result in results.items():
-        print(
-            f"{name:<24}{result['ms_per_frame']:>9.1f}{result['octomap_ms_per_frame']:>12.1f}"
-            f"{result['ratio']:>7.1f}x{result['peak_rss_mb']:>13.0f}"
-            f"{result['octomap_lazy_eval_ms_per_frame']:>15.1f}{result['ratio_lazy_eval']:>7.1f}x"
-            f"{result['cpu_ms_per_frame']:>10.1f}{result['octomap_cpu_ms_per_frame']:>9.1f}"
-            f"{result['cpu_ratio']:>7.1f}x"
-        )
+        print_case(name, result)
     print(
-        f"octomap ms: lazy_eval=False (the default call). lazy_eval ms: lazy_eval=True plus "
-        f"updateInnerOccupancy(). Peak RSS: the case's process after our map took all frames "
-        f"(before OctoMap), synthetic frames included; {any_result['baseline_rss_mb']:.0f} MB "
-        f"before the map was built. cpu ms: the same frames' thread CPU time (time.thread_time), "
-        f"which leaves out the time a loaded machine spends running other processes."
+        "\nPeak RSS (our map's process after all frames, before any peer; synthetic frames "
+        "included): "
+        + ", ".join(
+            f"{name} {result['peak_rss_mb']:.0f} MB (from {result['baseline_rss_mb']:.0f})"
+            for name, result in results.items()
+        )
     )
     print(
         "JIT warm-up (numba compile, or load from its disk cache), once per process before the "

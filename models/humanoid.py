@@ -384,16 +384,27 @@ def nominal_positions(
     return positions_from_joint_values(plant, instance, values)
 
 
+def actuated_position_indices(plant: MultibodyPlant, instance: ModelInstanceIndex) -> np.ndarray:
+    """Returns, per actuator of ``instance`` in actuator order, the index of its joint's position
+    in the instance's q (so ``q_instance[indices]`` is the ``desired_state`` port's ``q_d``)."""
+    full_index = plant.GetPositionsFromArray(
+        instance, np.arange(plant.num_positions(), dtype=float)
+    )
+    instance_index = {int(f): k for k, f in enumerate(full_index)}
+    return np.array(
+        [
+            instance_index[plant.get_joint_actuator(index).joint().position_start()]
+            for index in plant.GetJointActuatorIndices(instance)
+        ],
+        dtype=int,
+    )
+
+
 def desired_state_from_positions(
     plant: MultibodyPlant, instance: ModelInstanceIndex, q_instance: np.ndarray
 ) -> np.ndarray:
     """Returns the ``desired_state`` port vector ``[q_d, v_d = 0]`` (actuator order) for q."""
-    q_full = plant.GetDefaultPositions()
-    plant.SetPositionsInArray(instance, np.asarray(q_instance, dtype=float), q_full)
-    q_desired = [
-        q_full[plant.get_joint_actuator(index).joint().position_start()]
-        for index in plant.GetJointActuatorIndices(instance)
-    ]
+    q_desired = np.asarray(q_instance, dtype=float)[actuated_position_indices(plant, instance)]
     return np.concatenate([q_desired, np.zeros(len(q_desired))])
 
 

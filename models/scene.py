@@ -25,9 +25,9 @@ _BOXY_SHAPES = frozenset({"box", "slab"})
 
 # How far above the floor (or the item below) a dropped item starts. The plant detects a contact
 # only once the bodies already overlap at the start of a time step, so an item landing at speed v
-# is first seen about v * time_step deep: from 1.5 cm (0.54 m/s) that is ~1 mm at 2 ms, and the
+# is first seen about v * time_step deep: from 1.5 cm (0.54 m/s) that is ~3 mm at 5 ms, and the
 # stiff item contact then throws light items back out faster than they came (an 18 g toothbrush
-# left bin_K over its 3 cm lip at 1.3 m/s). From 2 mm (0.2 m/s, ~0.4 mm) they land and stay.
+# left bin_K over its 3 cm lip at 1.3 m/s). From 2 mm (0.2 m/s, ~1 mm) they land and stay.
 DROP_HEIGHT_M = 0.002
 
 

@@ -8,30 +8,34 @@ lives in :mod:`shelfpick.perception.map_integrator`, the grid's geometry in
 :mod:`shelfpick.perception.voxel_grid`; this module holds the storage, the queries and save/load.
 
 Storage is dense, proportional to the clip box: (V, C) float32 log-odds with C = 40 (all labels)
-or 1 (target only), a (V,) float32 miss shift, plus two uint16 bookkeeping counters. Arrays are
+or 1 (target only), a (V,) float32 miss shift, two uint16 bookkeeping counters and a (V,) bool
+observed mask: a voxel observed only at p = 0.5 keeps log-odds 0, the prior, like one never
+observed, and the mask tells them apart as OctoMap does by whether the node exists. Arrays are
 allocated with ``np.zeros``, whose pages the OS maps lazily, so the resident memory grows with
 what the sensor touched (the bin floor touches every page of the log-odds and hit counts; the miss
 shift is never written without carving). The hit integration also keeps a (V,) int32 scratch
 (:meth:`LabelOccupancyMap.voxel_scratch`), allocated at the first hit and likewise resident only
-where points fell. Float16 or int8 log-odds were not taken: at 3.5 float16 rounds by 2e-3 per
-update, so the rule would drift. Sparse blocks were not tried. 40 labels at 1 mm (over 5 GB) is
-not a configuration to use.
+where points fell, and per-frame output buffers (:meth:`LabelOccupancyMap.hit_buffers`). Float16
+or int8 log-odds were not taken: at 3.5 float16 rounds by 2e-3 per update, so the rule would
+drift, and the map's values would change. Sparse blocks were not tried. 40 labels at 1 mm (over 5
+GB) is not a configuration to use.
 
 Occupancy. A voxel is occupied by label k when its log-odds for k is the largest of its labels and
 is > 0. A voxel occupied by no label gets :data:`NO_LABEL` (-1) from :meth:`label_grid` (0 is the
 background class, a real label).
 
-(No ``from __future__ import annotations``: ``LabelMapConfig`` is a scenario's ``map:`` block,
-loaded with ``yaml_load_typed``, which needs the field types as real types.)
+The settings are :class:`~shelfpick.perception.label_map_config.LabelMapConfig` (a scenario's
+``map:`` block), defined in :mod:`shelfpick.perception.label_map_config` and importable from here.
 """
 
 import dataclasses
-import math
 
 import numpy as np
 from pydrake.perception import BaseField, Fields, PointCloud
 
 from shelfpick.models.catalog import label_palette_rgb
+from shelfpick.perception.label_map_config import LabelMapConfig
+from shelfpick.perception.label_map_config import logit as logit  # re-exported
 from shelfpick.perception.label_map_io import MapFileContents, read_map_file, write_map_file
 from shelfpick.perception.voxel_grid import (
     VoxelGrid,
@@ -43,112 +47,11 @@ from shelfpick.perception.voxel_grid import (
 NO_LABEL = -1
 """What :meth:`LabelOccupancyMap.label_grid` holds for voxels occupied by no label."""
 
-MIN_VOXEL_SIZE_M = 0.001
-MAX_VOXEL_SIZE_M = 0.01
 COUNT_MAX = np.iinfo(np.uint16).max
 MAX_MAP_BYTES = 4 * 2**30
 """Largest map allocation accepted (40 labels at 1 mm over a bin would need over 5 GB)."""
 # The map's arrays, in the order they are saved.
-_ARRAY_NAMES = ("_base_log_odds", "_miss_shift", "hit_count", "miss_count")
-
-
-def logit(p):
-    """Returns ``log(p / (1 - p))``."""
-    p = np.asarray(p, dtype=np.float64)
-    return np.log(p) - np.log1p(-p)
-
-
-@dataclasses.dataclass
-class LabelMapConfig:
-    """Settings of a label occupancy map and of its integration: a scenario's ``map:`` block.
-
-    :meth:`validate` runs when a map is built from it.
-
-    Attributes:
-        voxel_size_m: Voxel edge length, in [0.001, 0.01] m.
-        num_labels: N, the classes of the probability images (0 is background).
-        target_only: False for a one-vs-rest log-odds per label (N channels); True for a map that
-            keeps one channel, fed with the target's probability (the target's label is given
-            when the map is built: :class:`LabelOccupancyMap`'s ``target_label``).
-        p_min: Lower clamp of each voxel's occupancy probability (OctoMap's 0.12).
-        p_max: Upper clamp (OctoMap's 0.97).
-        p_miss: Probability of a miss: carved voxels get ``logit(p_miss)`` on every label.
-        carve_free_space: Whether voxels seen in front of a return are carved (missed).
-        carve_margin_voxels: A voxel is free when its depth along the pixel ray is smaller than the
-            measured depth minus this many voxel sizes (keeps the surface voxel from being carved).
-        min_depth_m: Returns at or below this depth are ignored.
-        max_depth_m: Returns beyond this depth are ignored (the sensor's range).
-        count_hits: Whether ``hit_count`` is kept. It costs one more random memory access per
-            hit voxel and frame, and none of the queries need it.
-    """
-
-    voxel_size_m: float = 0.005
-    num_labels: int = 40
-    target_only: bool = False
-    p_min: float = 0.12
-    p_max: float = 0.97
-    p_miss: float = 0.4
-    carve_free_space: bool = True
-    carve_margin_voxels: float = 1.0
-    min_depth_m: float = 0.0
-    max_depth_m: float = 10.0
-    count_hits: bool = True
-
-    def validate(self, prefix: str = "LabelMapConfig") -> None:
-        """Raises ValueError naming the first bad field and its value.
-
-        Args:
-            prefix: How the config is named in the message (e.g. ``Scenario.map``).
-        """
-        if not (MIN_VOXEL_SIZE_M - 1e-12 <= self.voxel_size_m <= MAX_VOXEL_SIZE_M + 1e-12):
-            raise ValueError(
-                f"{prefix}.voxel_size_m must be in [{MIN_VOXEL_SIZE_M}, {MAX_VOXEL_SIZE_M}] m, "
-                f"got {self.voxel_size_m!r}"
-            )
-        if int(self.num_labels) != self.num_labels or self.num_labels < 1:
-            raise ValueError(
-                f"{prefix}.num_labels must be a positive integer, got {self.num_labels!r}"
-            )
-        for field in ("p_min", "p_max", "p_miss"):
-            value = getattr(self, field)
-            if not (0.0 < value < 1.0):
-                raise ValueError(f"{prefix}.{field} must be in (0, 1), got {value!r}")
-        if not self.p_miss < 0.5:
-            raise ValueError(f"{prefix}.p_miss must be < 0.5 (a miss), got {self.p_miss!r}")
-        # The clamps must hold the prior (p = 0.5) between them.
-        if not self.p_min < 0.5:
-            raise ValueError(f"{prefix}.p_min must be < 0.5, got {self.p_min!r}")
-        if not self.p_max > 0.5:
-            raise ValueError(f"{prefix}.p_max must be > 0.5, got {self.p_max!r}")
-        if not (math.isfinite(self.carve_margin_voxels) and self.carve_margin_voxels >= 0):
-            raise ValueError(
-                f"{prefix}.carve_margin_voxels must be finite and >= 0, got "
-                f"{self.carve_margin_voxels!r}"
-            )
-        if not self.min_depth_m >= 0:
-            raise ValueError(f"{prefix}.min_depth_m must be >= 0, got {self.min_depth_m!r}")
-        if not self.max_depth_m > self.min_depth_m:
-            raise ValueError(
-                f"{prefix}.max_depth_m must be > min_depth_m ({self.min_depth_m!r}), got "
-                f"{self.max_depth_m!r}"
-            )
-
-    @property
-    def num_channels(self) -> int:
-        """Log-odds channels of a map built from this config: 1 when target-only, else N."""
-        return 1 if self.target_only else int(self.num_labels)
-
-    @property
-    def log_odds_min(self) -> np.float32:
-        return np.float32(logit(self.p_min))
-
-    @property
-    def log_odds_max(self) -> np.float32:
-        return np.float32(logit(self.p_max))
-
-    @property
-    def log_odds_miss(self) -> np.float32:
-        return np.float32(logit(self.p_miss))
+_ARRAY_NAMES = ("_base_log_odds", "_miss_shift", "hit_count", "miss_count", "observed")
 
 
 class LabelOccupancyMap:
@@ -178,6 +81,7 @@ class LabelOccupancyMap:
         grid: The :class:`~shelfpick.perception.voxel_grid.VoxelGrid`.
         hit_count: (V,) uint16, frames in which the voxel held a return (``count_hits``).
         miss_count: (V,) uint16, frames in which the voxel was carved free.
+        observed: (V,) bool, voxels hit or carved at least once (kept whatever ``count_hits``).
         frames_integrated: Frames fused so far.
 
     Counters saturate at 65535.
@@ -202,8 +106,8 @@ class LabelOccupancyMap:
                 f"{num_voxels} voxels; at most 2^31 - 1 are supported"
             )
         num_channels = config.num_channels
-        # Log-odds, miss shift, two counters and the hit scratch.
-        bytes_per_voxel = 4 * num_channels + 4 + 2 * 2 + 4
+        # Log-odds, miss shift, two counters, the observed mask and the hit scratch.
+        bytes_per_voxel = 4 * num_channels + 4 + 2 * 2 + 1 + 4
         if num_voxels * bytes_per_voxel > MAX_MAP_BYTES:
             raise ValueError(
                 f"a map of {num_voxels} voxels (size_m {self.grid.size_m.tolist()}, voxel_size_m "
@@ -216,7 +120,9 @@ class LabelOccupancyMap:
         self._has_misses = False
         self.hit_count = np.zeros(num_voxels, dtype=np.uint16)
         self.miss_count = np.zeros(num_voxels, dtype=np.uint16)
+        self.observed = np.zeros(num_voxels, dtype=bool)
         self._voxel_scratch = None
+        self._hit_buffers = None
         self.frames_integrated = 0
 
     # ----------------------------------------------------------------------------------------
@@ -283,6 +189,7 @@ class LabelOccupancyMap:
             setattr(other, name, array.copy())
         other._has_misses = self._has_misses
         other._voxel_scratch = None
+        other._hit_buffers = None
         other.frames_integrated = self.frames_integrated
         return other
 
@@ -318,6 +225,7 @@ class LabelOccupancyMap:
             values += delta
         np.clip(values, config.log_odds_min, config.log_odds_max, out=values)
         base[voxels] = values
+        self.observed[voxels] = True
         if shift is not None:
             self._miss_shift[voxels[shift != 0]] = 0.0
 
@@ -328,9 +236,27 @@ class LabelOccupancyMap:
             ``(base_log_odds (V, C) float32, miss_shift (V,) float32, has_misses)``: the
             writer must apply :meth:`add_hit_log_odds`'s rule (fold a voxel's shift into its
             row, clamped below, then reset the shift) when ``has_misses``, and may leave
-            ``miss_shift`` untouched otherwise (it is all 0).
+            ``miss_shift`` untouched otherwise (it is all 0); it also sets :attr:`observed`.
         """
         return self._base_log_odds, self._miss_shift, self._has_misses
+
+    def miss_update_arrays(self) -> tuple[np.ndarray, np.float32, np.float32]:
+        """The storage a compiled carving pass writes in place, bypassing :meth:`add_miss`.
+
+        Marks the map as having misses (the caller is about to write them).
+
+        Returns:
+            ``(miss_shift (V,) float32, logit(p_miss), shift_floor)``: the writer applies
+            :meth:`add_miss`'s rule ``shift = max(shift + logit(p_miss), shift_floor)`` in
+            float32 to each missed voxel, and sets its :attr:`observed` and ``miss_count``.
+        """
+        config = self.config
+        self._has_misses = True
+        return (
+            self._miss_shift,
+            config.log_odds_miss,
+            np.float32(config.log_odds_min - config.log_odds_max),
+        )
 
     def voxel_scratch(self) -> np.ndarray:
         """A (V,) int32 array of zeros owned by the map, for kernels that group points by voxel.
@@ -341,6 +267,24 @@ class LabelOccupancyMap:
         if self._voxel_scratch is None:
             self._voxel_scratch = np.zeros(self.grid.num_voxels, dtype=np.int32)
         return self._voxel_scratch
+
+    def hit_buffers(self, capacity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Output buffers owned by the map for kernels that sum a frame's points by voxel.
+
+        Reused from frame to frame (allocated again only for a larger ``capacity``), so that a
+        frame does not fault in fresh pages for its rows; not saved or copied.
+
+        Returns:
+            ``(slot_voxels (capacity,) int64, slot_counts (capacity,) int32, sums (capacity, C)
+            float32)``, of undefined contents.
+        """
+        if self._hit_buffers is None or self._hit_buffers[0].size < capacity:
+            self._hit_buffers = (
+                np.empty(capacity, dtype=np.int64),
+                np.empty(capacity, dtype=np.int32),
+                np.empty((capacity, self.num_channels), dtype=np.float32),
+            )
+        return self._hit_buffers
 
     def add_miss(self, voxels: np.ndarray) -> None:
         """``l[voxels, :] = max(l[voxels, :] + logit(p_miss), logit(p_min))`` for every channel.
@@ -360,9 +304,11 @@ class LabelOccupancyMap:
                 )
             np.add(self._miss_shift, config.log_odds_miss, out=self._miss_shift, where=voxels)
             np.maximum(self._miss_shift, shift_floor, out=self._miss_shift, where=voxels)
+            np.logical_or(self.observed, voxels, out=self.observed)
             return
         shifted = self._miss_shift[voxels] + config.log_odds_miss
         self._miss_shift[voxels] = np.maximum(shifted, shift_floor)
+        self.observed[voxels] = True
 
     # ----------------------------------------------------------------------------------------
     # Per-voxel queries.
@@ -509,6 +455,7 @@ class LabelOccupancyMap:
         return {
             "frames_integrated": int(self.frames_integrated),
             "voxels": int(self.grid.num_voxels),
+            "voxels_observed": int(np.count_nonzero(self.observed)),
             "voxels_hit": int(np.count_nonzero(self.hit_count)),
             "voxels_carved": int(np.count_nonzero(self.miss_count)),
             "voxels_occupied": int(occupied.size),
@@ -532,19 +479,31 @@ class LabelOccupancyMap:
 
     @staticmethod
     def load(path) -> "LabelOccupancyMap":
-        """Reads a map written by :meth:`save` (or in the format before it).
+        """Reads a map written by :meth:`save` (or in a format before it).
 
         Raises:
             ValueError: If the file is not a label map of a known format or its arrays do not
                 match its settings.
         """
-        contents = read_map_file(path, [name.lstrip("_") for name in _ARRAY_NAMES])
+        contents = read_map_file(
+            path, [name.lstrip("_") for name in _ARRAY_NAMES], optional_names=("observed",)
+        )
         label_map = LabelOccupancyMap(
             contents.X_WBox, contents.size_m, LabelMapConfig(**contents.config_fields),
             contents.target_label,
         )
+        arrays = contents.arrays
+        if "observed" not in arrays:
+            # A file from before the mask: what its values still show (a voxel observed only at
+            # p = 0.5 in a map without hit counts cannot be recovered).
+            arrays["observed"] = (
+                (arrays["hit_count"] > 0)
+                | (arrays["miss_count"] > 0)
+                | (arrays["miss_shift"] != 0)
+                | np.any(arrays["base_log_odds"] != 0, axis=1)
+            )
         for name, expected in label_map._arrays().items():
-            stored = contents.arrays[name.lstrip("_")]
+            stored = arrays[name.lstrip("_")]
             if stored.shape != expected.shape or stored.dtype != expected.dtype:
                 raise ValueError(
                     f"{path}: {name.lstrip('_')} has shape {stored.shape} dtype "

@@ -6,8 +6,9 @@ and the map's arrays by name. :meth:`LabelOccupancyMap.save
 <shelfpick.perception.label_map.LabelOccupancyMap.save>` and ``load`` are the entry points; this
 module knows the format alone, not the map.
 
-Format 2 keeps the target label beside the config; format 1 (still read) kept it in the config
-with the shadow settings of a completion since removed, whose arrays are ignored.
+Format 3 adds the map's ``observed`` mask. Format 2 (still read, without the mask) keeps the
+target label beside the config; format 1 (still read) kept it in the config with the shadow
+settings of a completion since removed, whose arrays are ignored.
 """
 
 import dataclasses
@@ -17,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-FILE_FORMAT_VERSION = 2
-READABLE_FORMAT_VERSIONS = (1, 2)
+FILE_FORMAT_VERSION = 3
+READABLE_FORMAT_VERSIONS = (1, 2, 3)
 _NO_TARGET = -1
 
 
@@ -58,15 +59,20 @@ def write_map_file(path, contents: MapFileContents) -> None:
     )
 
 
-def read_map_file(path, array_names: Iterable[str]) -> MapFileContents:
+def read_map_file(
+    path, array_names: Iterable[str], optional_names: Iterable[str] = ()
+) -> MapFileContents:
     """Reads a map file of a readable format.
 
     Args:
         path: The ``.npz`` file.
         array_names: The arrays to read (others in the file are ignored).
+        optional_names: Those of ``array_names`` that files of earlier formats may lack; a
+            missing one is left out of the returned arrays.
 
     Raises:
-        ValueError: If the file is not a label map of a readable format or lacks an array.
+        ValueError: If the file is not a label map of a readable format or lacks an array
+            that is not optional.
     """
     with np.load(Path(path), allow_pickle=False) as data:
         version = int(data["format_version"]) if "format_version" in data else None
@@ -81,7 +87,9 @@ def read_map_file(path, array_names: Iterable[str]) -> MapFileContents:
         else:
             stored = int(data["target_label"])
             target_label = None if stored == _NO_TARGET else stored
-        missing = [name for name in array_names if name not in data]
+        optional = set(optional_names)
+        present = [name for name in array_names if name in data]
+        missing = [name for name in array_names if name not in data and name not in optional]
         if missing:
             raise ValueError(f"{path}: the label map file lacks {', '.join(missing)}")
         return MapFileContents(
@@ -90,5 +98,5 @@ def read_map_file(path, array_names: Iterable[str]) -> MapFileContents:
             X_WBox=np.array(data["X_WBox"]),
             size_m=np.array(data["size_m"]),
             frames_integrated=int(data["frames_integrated"]),
-            arrays={name: np.array(data[name]) for name in array_names},
+            arrays={name: np.array(data[name]) for name in present},
         )

@@ -6,20 +6,26 @@ clamped to ``[logit(p_min), logit(p_max)]``.
 Hits. Each valid depth pixel becomes a point; points outside the clip box are dropped. A voxel
 holding points is updated once per frame with the mean probability vector of its points
 (one-vs-rest: for label k, "occupied by k" with probability ``p_k``; a target-only map uses the
-target's probability alone). The pixel-to-voxel pass, the per-voxel sums and the update run
-as compiled loops (:mod:`shelfpick.perception._map_kernels`, numba): a target-only map goes
-from the image to per-voxel sums in one pass; the sums are float32 in pixel order.
+target's probability alone). This is one update per voxel, not one per point as OctoMap's
+``updateNodes`` makes. The pixel-to-voxel pass, the per-voxel sums and the update run as
+compiled loops (:mod:`shelfpick.perception._map_kernels`, numba): from the image to per-voxel
+sums in one pass, the sums float32 in pixel order.
 
 Misses (free-space carving). Projective rather than ray traversal: every voxel center of the clip
 box is projected into the depth image; the voxel is free when its depth along its pixel's ray is
 smaller than the pixel's measured depth minus ``carve_margin_voxels`` voxels, and then every label
 gets ``logit(p_miss)``, except in voxels that hold a return in this frame (occupied wins, as in
 OctoMap). Pixels without a return carve nothing. The pass costs O(voxels in the clip box) per frame
-whatever the image size, against O(pixels x ray length) for a traversal. A miss moves one shift
-per voxel, not 40 log-odds (see :class:`~shelfpick.perception.label_map.LabelOccupancyMap`).
+whatever the image size, against O(pixels x ray length) for a traversal, and runs as one
+compiled loop over the voxels. A miss moves one shift per voxel, not 40 log-odds (see
+:class:`~shelfpick.perception.label_map.LabelOccupancyMap`).
 
-Speed against OctoMap on the same points: ``bench/map_benchmark.py`` (figures in the README).
-Tried for the hits and not faster: a hash table instead of the dense grouping scratch, a
+The log-odds arithmetic (clamped sums of ``logit(p)``, misses of ``logit(p_miss)``) is OctoMap's:
+an ``octomap.OcTree`` given the same hit and miss sequences and clamps holds the same values
+(``tests/test_octomap_agreement.py``).
+
+Speed against OctoMap and Open3D on the same frames: ``bench/map_benchmark.py`` (figures in the
+README). Tried for the hits and not faster: a hash table instead of the dense grouping scratch, a
 branch-free grouping loop, a scratch indexed box-y fastest. Carving by sampling every ray in numpy
 instead of the projective pass was two orders of magnitude slower.
 """
@@ -37,9 +43,8 @@ from shelfpick.perception.camera_model import (
     check_depth_image,
     check_probability_image,
     invert_pose,
-    valid_depth_mask,
 )
-from shelfpick.perception.label_map import COUNT_MAX, LabelOccupancyMap
+from shelfpick.perception.label_map import LabelOccupancyMap
 
 # Keep logit finite for one-hot probabilities; far outside any clamp range in use.
 _PROBABILITY_LOW = np.float32(1e-6)
@@ -93,18 +98,57 @@ def integrate_frame(
     grid = label_map.grid
     X_BoxC = invert_pose(grid.X_WBox) @ X_WC
 
-    num_points, hit_voxels = _integrate_frame_hits(
-        label_map, depth, probabilities, intrinsics, X_BoxC
+    # The hit pass leaves this frame's hit voxels marked in the scratch, for the carving.
+    slot_of_voxel = label_map.voxel_scratch()
+    num_points, hit_voxels, sums, counts = _frame_hit_sums(
+        label_map, depth, probabilities, intrinsics, X_BoxC, slot_of_voxel
     )
-    update = FrameUpdate(points_in_box=int(num_points), voxels_hit=int(hit_voxels.size))
-    if config.carve_free_space:
-        valid = valid_depth_mask(depth, config.min_depth_m, config.max_depth_m)
-        depth_flat = np.where(valid, depth, np.float32(np.nan)).reshape(-1)
-        update.voxels_carved = _carve_free_space(
-            label_map, depth_flat, intrinsics, X_BoxC, hit_voxels
-        )
+    try:
+        _apply_mean_probabilities(label_map, hit_voxels, sums, counts)
+        update = FrameUpdate(points_in_box=int(num_points), voxels_hit=int(hit_voxels.size))
+        if config.carve_free_space:
+            update.voxels_carved = _carve_free_space(
+                label_map, depth, intrinsics, X_BoxC, slot_of_voxel
+            )
+    finally:
+        _map_kernels.release_slots(slot_of_voxel, hit_voxels)
     label_map.frames_integrated += 1
     return update
+
+
+def frame_hit_log_odds(
+    label_map: LabelOccupancyMap,
+    depth: np.ndarray,
+    probabilities: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    X_WC,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The per-voxel hit updates of one frame, computed as :func:`integrate_frame` does and not
+    applied: ``label_map`` is left unchanged.
+
+    For a peer fed the same per-voxel updates (OctoMap's ``updateNode(point, log_odds)``, in the
+    benchmark): ``label_map.add_hit_log_odds(voxels, delta)`` of them is the hit half of
+    :func:`integrate_frame`, to the bit.
+
+    Args:
+        label_map: The map whose grid, settings and labels the frame is binned with.
+        depth, probabilities, intrinsics, X_WC: As for :func:`integrate_frame`.
+
+    Returns:
+        ``(voxels (U,) int64, delta (U, C) float32)``: the voxels holding returns, in order of
+        their first pixel, and ``logit`` of each one's mean probabilities.
+    """
+    depth = check_depth_image(depth, intrinsics)
+    probabilities = check_probability_image(probabilities, intrinsics, label_map.config.num_labels)
+    X_BoxC = invert_pose(label_map.grid.X_WBox) @ as_pose_matrix(X_WC, "X_WC")
+    slot_of_voxel = label_map.voxel_scratch()
+    _, hit_voxels, sums, counts = _frame_hit_sums(
+        label_map, depth, probabilities, intrinsics, X_BoxC, slot_of_voxel
+    )
+    _map_kernels.release_slots(slot_of_voxel, hit_voxels)
+    delta = sums.copy()
+    _map_kernels.mean_probability_odds(delta, counts, _PROBABILITY_LOW, _PROBABILITY_HIGH)
+    return hit_voxels.copy(), np.log(delta, out=delta)
 
 
 def integrate_points(
@@ -166,27 +210,29 @@ def _voxelization_arguments(
     )
 
 
-def _integrate_frame_hits(
+def _frame_hit_sums(
     label_map: LabelOccupancyMap,
     depth: np.ndarray,
     probabilities: np.ndarray,
     intrinsics: CameraIntrinsics,
     X_BoxC: np.ndarray,
-) -> tuple[int, np.ndarray]:
-    """The hits of one frame; returns (returns in the box, hit voxel keys)."""
+    slot_of_voxel: np.ndarray,
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """One frame's per-voxel probability sums, from the image in one pass.
+
+    Returns:
+        ``(returns in the box, hit voxels (U,), sums (U, C), counts (U,))``, the last three
+        views of the map's hit buffers; the hit voxels are left marked in ``slot_of_voxel``.
+    """
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     probabilities = np.ascontiguousarray(probabilities, dtype=np.float32)
     arguments = _voxelization_arguments(label_map, intrinsics, X_BoxC)
-    if label_map.is_target_only:
-        # One pass from pixels to per-voxel sums: no per-point arrays in between.
-        num_points, hit_voxels, sums, counts = _map_kernels.sum_label_probability_by_voxel(
-            depth, *arguments, probabilities, label_map.labels[0], label_map.voxel_scratch()
-        )
-        _apply_mean_probabilities(label_map, hit_voxels, sums, counts)
-        return num_points, hit_voxels
-    pixel_indices, voxel_keys = _map_kernels.voxelize_depth_image(depth, *arguments)
-    probability_rows = probabilities.reshape(-1, label_map.config.num_labels)
-    return voxel_keys.size, _integrate_hits(label_map, voxel_keys, pixel_indices, probability_rows)
+    label = label_map.labels[0] if label_map.is_target_only else -1
+    slot_voxels, slot_counts, sums = label_map.hit_buffers(depth.size)
+    num_points, num_slots = _map_kernels.sum_probabilities_by_voxel(
+        depth, *arguments, probabilities, label, slot_of_voxel, slot_voxels, slot_counts, sums
+    )
+    return num_points, slot_voxels[:num_slots], sums[:num_slots], slot_counts[:num_slots]
 
 
 def _integrate_hits(
@@ -223,15 +269,12 @@ def _integrate_hits(
 def _apply_mean_probabilities(
     label_map: LabelOccupancyMap, hit_voxels: np.ndarray, sums: np.ndarray, counts: np.ndarray
 ) -> None:
-    """``l = clip(l + logit(sums / counts))`` on the hit voxels (and their hit counts)."""
+    """``l = clip(l + logit(sums / counts))`` on the hit voxels (and their hit counts and
+    observed mask); ``sums`` is overwritten."""
     config = label_map.config
-    # The logit in numpy (a SIMD log), several times faster than a scalar log per voxel.
-    mean = sums
-    mean /= counts.astype(np.float32)[:, np.newaxis]
-    np.clip(mean, _PROBABILITY_LOW, _PROBABILITY_HIGH, out=mean)
-    delta = 1.0 - mean
-    np.divide(mean, delta, out=delta)
-    np.log(delta, out=delta)
+    _map_kernels.mean_probability_odds(sums, counts, _PROBABILITY_LOW, _PROBABILITY_HIGH)
+    # The log in numpy (a SIMD log), several times faster than a scalar log per voxel.
+    delta = np.log(sums, out=sums)
     base_log_odds, miss_shift, has_misses = label_map.hit_update_arrays()
     _map_kernels.apply_hit_log_odds(
         hit_voxels,
@@ -241,6 +284,7 @@ def _apply_mean_probabilities(
         has_misses,
         label_map.hit_count,
         bool(config.count_hits),
+        label_map.observed,
         config.log_odds_min,
         config.log_odds_max,
     )
@@ -248,76 +292,53 @@ def _apply_mean_probabilities(
 
 def _carve_free_space(
     label_map: LabelOccupancyMap,
-    depth_flat: np.ndarray,
+    depth: np.ndarray,
     intrinsics: CameraIntrinsics,
     X_BoxC: np.ndarray,
-    hit_voxels: np.ndarray,
+    slot_of_voxel: np.ndarray,
 ) -> int:
     """Carves the voxels seen in front of a return (the projective pass); returns their count.
 
-    Works on whole-grid arrays and masks rather than index lists: nearly every voxel of the
-    clip box is in view, and a masked pass is cheaper than a gather and a scatter.
+    ``slot_of_voxel`` is nonzero at this frame's hit voxels, which are not carved.
     """
     config = label_map.config
     grid = label_map.grid
-    x, y, z = _voxel_centers_C(grid, invert_pose(X_BoxC))
-    width, height = intrinsics.width, intrinsics.height
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inverse_z = np.float32(1.0) / z
-        # Nearest pixel: int(u + 1.5) - 1 is floor(u + 0.5) for u >= -1.5 and < 0 below.
-        u = x * inverse_z
-        u *= np.float32(intrinsics.fx)
-        u += np.float32(intrinsics.cx + 1.5)
-        v = y * inverse_z
-        v *= np.float32(intrinsics.fy)
-        v += np.float32(intrinsics.cy + 1.5)
-        column = u.astype(np.int32)
-        row = v.astype(np.int32)
-    column -= 1
-    row -= 1
-    in_view = column.view(np.uint32) < width
-    in_view &= row.view(np.uint32) < height
-    in_view &= z > np.float32(1e-6)
-    pixels = row
-    pixels *= np.int32(width)
-    pixels += column
-    pixels[~in_view] = 0
-    measured_depth = depth_flat.take(pixels)
-    # NaN (no return, or out of view) compares False: not free.
-    measured_depth[~in_view] = np.nan
-    margin_m = np.float32(config.carve_margin_voxels * grid.voxel_size_m)
-    with np.errstate(invalid="ignore"):
-        free = z < measured_depth - margin_m
-    # Occupied wins: a voxel holding a return in this frame is not carved.
-    free[hit_voxels] = False
-    label_map.add_miss(free)
-    _increment_where(label_map.miss_count, free)
-    return int(np.count_nonzero(free))
+    miss_shift, log_odds_miss, shift_floor = label_map.miss_update_arrays()
+    # Nearest pixel: int(u + 1.5) - 1 is floor(u + 0.5) for u >= -1.5 and < 0 below.
+    camera = np.array(
+        [intrinsics.fx, intrinsics.fy, intrinsics.cx + 1.5, intrinsics.cy + 1.5], dtype=np.float32
+    )
+    # A return as valid_depth_mask says: finite, > min_depth_m and <= max_depth_m in float32.
+    depth_limits = np.array([max(config.min_depth_m, 0.0), config.max_depth_m], dtype=np.float32)
+    return int(
+        _map_kernels.carve_free_voxels(
+            _voxel_center_terms_C(grid, invert_pose(X_BoxC)),
+            camera,
+            np.array([intrinsics.width, intrinsics.height], dtype=np.int64),
+            np.ascontiguousarray(depth, dtype=np.float32).reshape(-1),
+            depth_limits,
+            np.float32(config.carve_margin_voxels * grid.voxel_size_m),
+            slot_of_voxel,
+            miss_shift,
+            log_odds_miss,
+            shift_floor,
+            label_map.miss_count,
+            label_map.observed,
+        )
+    )
 
 
-def _voxel_centers_C(grid, X_CBox: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(V,) float32 x, y, z of every voxel center in the camera frame.
+def _voxel_center_terms_C(grid, X_CBox: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each grid axis' (3, n) float32 term of the voxel centers in the camera frame.
 
-    The centers form a lattice, so each coordinate is a sum of three per-axis terms: two
-    broadcast additions instead of a (3, 3) @ (3, V) product.
+    The centers form a lattice: center ``(i, j, k)`` is ``(terms_i[:, i] + terms_j[:, j]) +
+    terms_k[:, k]`` (the corner rides on the first term), three sums instead of a (3, 3) @ (3, V)
+    product per frame.
     """
     R = X_CBox[:3, :3]
     corner_C = X_CBox[:3, 3] + R @ (-0.5 * grid.size_m + 0.5 * grid.voxel_size_m)
     steps = [np.arange(n, dtype=np.float64) * grid.voxel_size_m for n in grid.shape]
-    coordinates = []
-    for axis in range(3):
-        along_x = (corner_C[axis] + R[axis, 0] * steps[0]).astype(np.float32)
-        along_y = (R[axis, 1] * steps[1]).astype(np.float32)
-        along_z = (R[axis, 2] * steps[2]).astype(np.float32)
-        coordinate = np.empty(grid.shape, dtype=np.float32)
-        np.add(
-            along_x[:, np.newaxis, np.newaxis], along_y[np.newaxis, :, np.newaxis], out=coordinate
-        )
-        coordinate += along_z[np.newaxis, np.newaxis, :]
-        coordinates.append(coordinate.reshape(-1))
-    return coordinates[0], coordinates[1], coordinates[2]
-
-
-def _increment_where(counts: np.ndarray, mask: np.ndarray) -> None:
-    """Saturating ``counts[mask] += 1`` over a whole-grid boolean mask."""
-    np.add(counts, 1, out=counts, where=mask & (counts < COUNT_MAX))
+    terms_i = corner_C[:, np.newaxis] + R[:, 0:1] * steps[0][np.newaxis, :]
+    terms_j = R[:, 1:2] * steps[1][np.newaxis, :]
+    terms_k = R[:, 2:3] * steps[2][np.newaxis, :]
+    return tuple(np.ascontiguousarray(t, dtype=np.float32) for t in (terms_i, terms_j, terms_k))

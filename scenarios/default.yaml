@@ -58,9 +58,11 @@ ordered_place:
   size_m: [0.3, 0.4, 0.12]
   wall_thickness_m: 0.01
 
+# 5 ms steps with the 'similar' convex contact approximation: resting items stay put (with 'sap'
+# above 2 ms, items standing in the bins tip over), at less than half the cost of 2 ms steps.
 plant_config:
-  time_step: 0.002
-  discrete_contact_approximation: sap
+  time_step: 0.005
+  discrete_contact_approximation: similar
 
 # The head RGB-D camera (Drake's CameraConfig); it is attached to the humanoid's head camera frame.
 camera:

@@ -30,17 +30,23 @@ import math
 import numpy as np
 from pydrake.math import RigidTransform
 
+from shelfpick.models.catalog import item_by_name
 from shelfpick.models.items import item_half_extents_m, item_primitives
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
-from shelfpick.perception import metrics3d
+from shelfpick.perception import metrics3d, model_fit
+from shelfpick.perception.checkerboard_localization import pose_error
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.perception.map_integrator import integrate_frame
+from shelfpick.perception.model_fit import fit_model_to_map
 from shelfpick.perception.target_segment import TargetSegmentConfig, target_segment
 from shelfpick.perception.voxel_grid import VoxelGrid
 from shelfpick.systems.picking_controller import PickMode
 
 REST_SPEED_M_PER_S = 0.05
+# TruthVoxels reuses a voxelized truth while the item moved less than this (far below a voxel).
+REUSE_MOTION_M = 1e-4
+REUSE_MOTION_DEG = 0.01
 REST_DISPLACEMENT_M = 0.005
 
 
@@ -133,17 +139,46 @@ def target_truth(station, plant_context, instance_name: str) -> TargetTruth:
     )
 
 
-def measure_segment(grid, mask: np.ndarray, centroid_W, truth: TargetTruth) -> SegmentMeasures:
-    """Box IU, volume IU and centroid error of a voxel segment against the truth."""
+def measure_segment(grid, mask: np.ndarray, centroid_W, truth: TargetTruth,
+                    truth_voxels: TruthVoxels | None = None) -> SegmentMeasures:
+    """Box IU, volume IU and centroid error of a voxel segment against the truth (voxelized on
+    the grid by ``truth_voxels`` when given, which reuses it while the item has not moved)."""
     if not np.any(mask):
         return SegmentMeasures(float("nan"), float("nan"), float("nan"))
-    box = metrics3d.box_iou(grid, mask, truth.X_WItem, truth.box_size_m)
-    volume = metrics3d.volume_iou(grid, mask, truth.inside_solid)
+    truth_voxels = truth_voxels if truth_voxels is not None else TruthVoxels()
+    true_box, true_solid = truth_voxels.get(grid, truth)
+    box = metrics3d.voxel_counts(grid, mask, true_box).iou
+    volume = metrics3d.volume_iou(grid, mask, true_solid)
     centroid = None if centroid_W is None else np.asarray(centroid_W, dtype=float)
     if centroid is not None and not np.all(np.isfinite(centroid)):
         centroid = None
     error = metrics3d.centroid_error_m(centroid, truth.p_WCenter)
     return SegmentMeasures(box, volume, error)
+
+
+class TruthVoxels:
+    """The truth's oriented box and solid voxelized on a grid, reused while the item has moved
+    less than ``REUSE_MOTION_M`` and ``REUSE_MOTION_DEG`` (the target rests in its bin through the
+    look-around, and voxelizing its solid costs more than the segment's other measures)."""
+
+    def __init__(self):
+        self._entries: dict[tuple, tuple[RigidTransform, np.ndarray, np.ndarray]] = {}
+
+    def get(self, grid, truth: TargetTruth) -> tuple[np.ndarray, np.ndarray]:
+        """(box, solid): the (nx, ny, nz) bool voxels inside the true box and the true solid."""
+        grid = getattr(grid, "grid", grid)
+        key = (truth.item_name, grid.shape, grid.voxel_size_m, grid.X_WBox.tobytes())
+        entry = self._entries.get(key)
+        if entry is not None:
+            moved_m, moved_deg = pose_error(truth.X_WItem, entry[0])
+            if moved_m < REUSE_MOTION_M and moved_deg < REUSE_MOTION_DEG:
+                return entry[1], entry[2]
+        box = metrics3d.voxels_in_oriented_box(grid, truth.X_WItem, truth.box_size_m)
+        solid = metrics3d.voxelize_solid(grid, truth.inside_solid)
+        if len(self._entries) >= 8:
+            self._entries.clear()
+        self._entries[key] = (RigidTransform(truth.X_WItem), box, solid)
+        return box, solid
 
 
 def single_view_map(
@@ -179,15 +214,48 @@ def target_pixel_count(probabilities: np.ndarray, target_label: int) -> int:
     return int(np.count_nonzero(np.argmax(np.asarray(probabilities), axis=2) == target_label))
 
 
+def measure_model_fit(label_map: LabelOccupancyMap, truth: TargetTruth) -> dict:
+    """The target's catalog model fitted to the map (``perception.model_fit``: its pose and
+    uncertainty) and, from the truth, its position and orientation error; the fit is reported
+    beside the map-only segment, the reach does not use it yet.
+
+    Returns:
+        A JSON-able dict; ``reason`` says why a fit was refused (or failed on bad input).
+    """
+    item = item_by_name(truth.item_name)
+    try:
+        fit = fit_model_to_map(label_map, item)
+        position_error_m, orientation_error_deg = model_fit.pose_error(
+            fit, truth.X_WItem, item.shape, item.dims_m
+        )
+    except ValueError as error:
+        return {"ok": False, "reason": f"ValueError: {error}"}
+    return {
+        "ok": fit.ok,
+        "reason": fit.reason,
+        "shape": fit.shape,
+        "size_m": fit.size_m.tolist(),
+        "X_WModel": None if fit.X_WModel is None else fit.X_WModel.tolist(),
+        "score": fit.score,
+        "position_std_m": np.asarray(fit.position_std_m).tolist(),
+        "yaw_std_deg": fit.yaw_std_deg,
+        "num_target_voxels": fit.num_target_voxels,
+        "explained_fraction": fit.explained_fraction,
+        "position_error_m": position_error_m,
+        "orientation_error_deg": orientation_error_deg,
+    }
+
+
 def measure_map_segment(label_map: LabelOccupancyMap, target_label: int, solid_completion: bool,
-                        truth: TargetTruth) -> SegmentMeasures:
+                        truth: TargetTruth,
+                        truth_voxels: TruthVoxels | None = None) -> SegmentMeasures:
     """The measures of the target segment of ``label_map`` (completed or shell-only)."""
     segment = target_segment(
         label_map, target_label, TargetSegmentConfig(solid_completion=solid_completion)
     )
     if segment.empty:
         return NAN_MEASURES
-    return measure_segment(label_map.grid, segment.mask, segment.centroid_W, truth)
+    return measure_segment(label_map.grid, segment.mask, segment.centroid_W, truth, truth_voxels)
 
 
 @dataclasses.dataclass
@@ -294,6 +362,7 @@ class PickMeasurer:
         self.final: dict | None = None
         self.final_shell: dict | None = None
         self.final_map = None
+        self.final_model_fit: dict | None = None
         self.first_view_images: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.mode_times: dict[str, float] = {}
         self._current = NAN_MEASURES
@@ -303,6 +372,7 @@ class PickMeasurer:
         self._was_capturing = False
         self._done_since: float | None = None
         self._target_positions: list[tuple[float, np.ndarray]] = []
+        self._truth_voxels = TruthVoxels()
 
     def observe(self, context) -> bool:
         """Measures the state in ``context`` (the root context); returns True when the run is
@@ -325,6 +395,8 @@ class PickMeasurer:
             self.final = self._measure_map(context).as_dict()
             self.final_map = self._eval(systems.perception.fusion, "map", context)
             self.final_shell = self._measure_shell(context).as_dict()
+            if self.final_map is not None:
+                self.final_model_fit = measure_model_fit(self.final_map, self._truth(context))
         if mode not in (PickMode.DONE, PickMode.FAILED):
             return False
         self._done_since = t if self._done_since is None else self._done_since
@@ -396,14 +468,16 @@ class PickMeasurer:
         if mask is None or label_map is None:
             return NAN_MEASURES
         centroid = self._eval(perception.target_segment, "centroid_W", context)
-        return measure_segment(label_map.grid, mask, centroid, self._truth(context))
+        return measure_segment(label_map.grid, mask, centroid, self._truth(context),
+                               self._truth_voxels)
 
     def _measure_shell(self, context) -> SegmentMeasures:
         """The multi-view map's target segment without the solid completion."""
         label_map = self._eval(self._systems.perception.fusion, "map", context)
         if label_map is None:
             return NAN_MEASURES
-        return measure_map_segment(label_map, self._target_label(), False, self._truth(context))
+        return measure_map_segment(label_map, self._target_label(), False, self._truth(context),
+                                   self._truth_voxels)
 
     def _single_view_baseline(
         self, context, truth: TargetTruth
@@ -436,8 +510,8 @@ class PickMeasurer:
         )
         return (
             target_pixel_count(probabilities, target_label),
-            measure_map_segment(view_map, target_label, True, truth),
-            measure_map_segment(view_map, target_label, False, truth),
+            measure_map_segment(view_map, target_label, True, truth, self._truth_voxels),
+            measure_map_segment(view_map, target_label, False, truth, self._truth_voxels),
         )
 
     def _target_label(self) -> int:

@@ -49,8 +49,8 @@ ordered_place:
   wall_thickness_m: 0.01
 
 plant_config:
-  time_step: 0.002
-  discrete_contact_approximation: sap
+  time_step: 0.005
+  discrete_contact_approximation: similar
 
 # The head RGB-D camera (Drake's CameraConfig); it is attached to the humanoid's head camera frame.
 # 320 x 240, the FCN's training resolution (and a pick well inside 5 minutes of wall time).

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import resource
 import time
 from pathlib import Path
 
@@ -40,6 +41,7 @@ from shelfpick.scenarios.pipeline import (
 )
 from shelfpick.scenarios.scenario_args import add_scenario_arguments, scenario_from_args
 from shelfpick.scenarios.schema import Scenario
+from shelfpick.stage_timer import stage
 from shelfpick.systems.lcm_log import LcmLogWriter
 from shelfpick.systems.perception_diagram import SEGMENTERS
 from shelfpick.systems.picking_controller import PickMode
@@ -172,9 +174,12 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
         # No plan was reached (a failure or a crash): save the map as it stands.
         measurer.final_map = _try(lambda: read_port(systems.fusion, "map", context))
     tick = time.perf_counter()
-    _write_files(writer, scenario, systems, measurer, meshcat if recording else None)
+    with stage("output_writing"):
+        _write_files(writer, scenario, systems, measurer, meshcat if recording else None)
     timings["write_outputs_s"] = time.perf_counter() - tick
     timings["total_wall_s"] = time.perf_counter() - wall_start
+    # The process's peak so far: the pick's own where each pick has its process (a sweep's).
+    timings["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result = _result(scenario, options, systems, measurer, context, crash, timings)
     result["files"] = [*writer.files, "result.json"]
     if writer.errors:
@@ -198,7 +203,9 @@ def _simulate(simulator: Simulator, measurer: PickMeasurer, options: PickOptions
         while context.get_time() < options.max_sim_time_s:
             simulator.AdvanceTo(context.get_time() + STEP_S)
             progress.set(context.get_time())
-            if measurer.observe(context):
+            with stage("measurement"):
+                over = measurer.observe(context)
+            if over:
                 break
     except Exception as error:  # any failure inside the run is a result too
         # Whatever broke, what was computed so far (map, views, recording) is still saved.
@@ -267,6 +274,7 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "final_shell": measurer.final_shell
         if measurer.final_shell is not None
         else NAN_MEASURES.as_dict(),
+        "target_model_fit": measurer.final_model_fit,
         "baseline_single_view": measurer.best_baseline(),
         "baseline_single_view_shell": measurer.best_baseline(shell=True),
         "baseline_single_view_gt_best": measurer.ground_truth_best_baseline(),

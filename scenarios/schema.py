@@ -114,7 +114,8 @@ def _default_camera() -> CameraConfig:
 
 
 def _default_plant_config() -> MultibodyPlantConfig:
-    return MultibodyPlantConfig(time_step=2e-3, discrete_contact_approximation="sap")
+    # The "similar" approximation keeps resting items still at 5 ms steps ("sap" tips them).
+    return MultibodyPlantConfig(time_step=5e-3, discrete_contact_approximation="similar")
 
 
 @dataclasses.dataclass

@@ -82,6 +82,15 @@ def _time_figures(figures: dict) -> str:
     )
 
 
+def _peak_figures(figures: dict | None) -> str:
+    if not figures or not figures["n"]:
+        return "n/a (results without it)"
+    return (
+        f"median {_fmt(figures['median'], digits=0, unit=' MB')}, "
+        f"max {_fmt(figures['max'], digits=0, unit=' MB')} (n={figures['n']})"
+    )
+
+
 def summary_markdown(sweep: dict) -> str:
     """The summary table: success with its interval, failures, the believed-but-failed picks,
     the timing."""
@@ -109,6 +118,7 @@ def summary_markdown(sweep: dict) -> str:
         f"{summary['controller_believed_success_known']} picks that report the belief) |",
         f"| wall time per pick | {_time_figures(summary['wall_s_per_pick'])} |",
         f"| sim time per pick | {_time_figures(summary['sim_time_s_per_pick'])} |",
+        f"| peak RSS per pick | {_peak_figures(summary.get('peak_rss_mb_per_pick'))} |",
         f"| sweep wall time | {_fmt(summary['sweep_wall_s'], digits=0, unit=' s')} with "
         f"{sweep['jobs']} job(s), engine {sweep['engine']} |",
     ]
@@ -133,6 +143,13 @@ def measures_markdown(summary: dict) -> str:
             f"| {GROUP_TITLES[group]} | {_figure_pair(figures['box_iou'])} | "
             f"{_figure_pair(figures['volume_iou'])} | "
             f"{_figure_pair(figures['centroid_error_m'], 1000, 1, ' mm')} |"
+        )
+    fit = summary.get("model_fit")
+    if fit is not None and fit["position_error_m"]["n"]:
+        lines.append(
+            f"| the target's model fitted to the map (center; orientation "
+            f"{_figure_pair(fit['orientation_error_deg'], 1, 1, ' deg')}) | - | - | "
+            f"{_figure_pair(fit['position_error_m'], 1000, 1, ' mm')} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -49,6 +49,9 @@ ROW_KEYS = (
     "single_view_shell_view",
     "wall_s",
     "sim_time_s",
+    "peak_rss_mb",
+    "model_fit_position_error_m",
+    "model_fit_orientation_error_deg",
     "reused",
 )
 
@@ -117,6 +120,12 @@ def describe(values: Iterable) -> dict:
     return {"n": len(kept), "median": percentile(kept, 50.0), "p90": percentile(kept, 90.0)}
 
 
+def describe_peak(values: Iterable) -> dict:
+    """:func:`describe` plus the ``max`` (for peak memory per pick)."""
+    kept = finite_values(values)
+    return {**describe(kept), "max": max(kept) if kept else None}
+
+
 def describe_time(values: Iterable) -> dict:
     """:func:`describe` plus the ``total`` (for wall and sim time per pick)."""
     kept = finite_values(values)
@@ -157,6 +166,10 @@ def scene_row(scene: dict, result: dict | None, wall_s: float | None, reused: bo
     row["single_view_shell_view"] = (result.get("baseline_single_view_shell") or {}).get("view")
     row["wall_s"] = _finite_or_none(wall_s if wall_s is not None else timings.get("total_wall_s"))
     row["sim_time_s"] = _finite_or_none(timings.get("sim_time_s"))
+    row["peak_rss_mb"] = _finite_or_none(timings.get("peak_rss_mb"))
+    fit = result.get("target_model_fit") or {}
+    row["model_fit_position_error_m"] = _finite_or_none(fit.get("position_error_m"))
+    row["model_fit_orientation_error_deg"] = _finite_or_none(fit.get("orientation_error_deg"))
     row["reused"] = bool(reused)
     return row
 
@@ -226,8 +239,15 @@ def summarize(rows: Sequence[dict], sweep_wall_s: float | None = None) -> dict:
             1 for row in picks if row["controller_believed_success"] is not None
         ),
         "measures": measures,
+        "model_fit": {
+            "position_error_m": describe(row["model_fit_position_error_m"] for row in picks),
+            "orientation_error_deg": describe(
+                row["model_fit_orientation_error_deg"] for row in picks
+            ),
+        },
         "wall_s_per_pick": describe_time(row["wall_s"] for row in picks),
         "sim_time_s_per_pick": describe_time(row["sim_time_s"] for row in picks),
+        "peak_rss_mb_per_pick": describe_peak(row["peak_rss_mb"] for row in picks),
         "success_by_bin": success_by(picks, "bin"),
         "success_by_item": success_by(picks, "target"),
         "sweep_wall_s": sweep_wall_s,

@@ -12,7 +12,15 @@ pair the newest color sample with the depth sample ``lag_frames`` periods older 
 with ``lagging_stream="color"``), and ``X_WC`` is the pose at the **color** capture: what a
 driver reporting one time stamp per frame gives. ``depth_X_WC`` (the pose at the depth capture)
 is there for measurement code only. The outputs depend only on the state, so the renderer runs
-once per camera tick, not whenever someone evaluates a port.
+at most once per camera tick, not whenever someone evaluates a port.
+
+Frames on demand. Rendering a frame costs more than everything else the pick does per camera
+tick, and most frames are never used (the map fuses only frames of a still camera). With the
+optional ``frames_wanted`` input connected (a consumer's demand, e.g. ``LabelMapFusion``'s), a tick
+whose input is below 0.5 takes no sample and renders nothing; the outputs hold the last sample.
+The first sample after such a gap starts a fresh history, so a lagging stream is never paired with
+a frame from before the gap (until ``lag_frames`` new samples exist it repeats the oldest, as at
+the start).
 
 The camera's velocity, which gates the map updates, is
 :class:`~shelfpick.systems.camera_kinematics.CameraKinematics`'s.
@@ -26,8 +34,10 @@ import dataclasses
 import numpy as np
 from pydrake.common.value import AbstractValue, Value
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem, State
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
+
+from shelfpick.stage_timer import stage
 
 
 @dataclasses.dataclass
@@ -90,6 +100,9 @@ class RgbdTimingModel(LeafSystem):
     color stream (the renderer's labels are pixel-aligned with color; ground truth for
     measurement code).
 
+    Input ``frames_wanted`` (1-vector, optional): when connected, only ticks where it is >= 0.5
+    take a sample (see the module docstring).
+
     Before ``lag_frames`` samples exist the lagging stream repeats the oldest one.
     """
 
@@ -106,6 +119,7 @@ class RgbdTimingModel(LeafSystem):
         self._X_WC_in = self.DeclareAbstractInputPort(
             "X_WC", AbstractValue.Make(RigidTransform())
         )
+        self._wanted_in = self.DeclareVectorInputPort("frames_wanted", 1)
         self._label_in = None
         if with_label_image:
             self._label_in = self.DeclareAbstractInputPort(
@@ -174,17 +188,27 @@ class RgbdTimingModel(LeafSystem):
     def _calc_time(sample: _Sample | None, output: BasicVector) -> None:
         output.SetFromVector([sample.time_s if sample is not None else np.nan])
 
-    def _sample(self, context: Context, state: State) -> None:
-        sample = _Sample(
-            time_s=context.get_time(),
+    def _sample(self, context: Context, state: State) -> EventStatus | None:
+        if self._wanted_in.HasValue(context) and self._wanted_in.Eval(context)[0] < 0.5:
+            # Nothing changed: Drake then keeps every cache computed from the held frames (the
+            # FCN's probabilities of the held color frame are not computed again).
+            return EventStatus.DidNothing()
+        now = context.get_time()
+        with stage("rendering"):
             # Copies: the sensor's cached images are overwritten by the next render.
-            color=copy_image(self._color_in.Eval(context)),
-            depth=copy_image(self._depth_in.Eval(context)),
-            X_WC=RigidTransform(self._X_WC_in.Eval(context)),
-            label=None if self._label_in is None else copy_image(self._label_in.Eval(context)),
+            color = copy_image(self._color_in.Eval(context))
+            depth = copy_image(self._depth_in.Eval(context))
+            label = None if self._label_in is None else copy_image(self._label_in.Eval(context))
+        sample = _Sample(
+            time_s=now, color=color, depth=depth, X_WC=RigidTransform(self._X_WC_in.Eval(context)),
+            label=label,
         )
-        history = (*self._history(context), sample)[-(self._config.lag_frames + 1):]
+        history = self._history(context)
+        if history and now - history[-1].time_s > 1.5 * self._config.period_s:
+            history = ()  # a gap: the older samples are not this frame's neighbours
+        history = (*history, sample)[-(self._config.lag_frames + 1):]
         state.get_mutable_abstract_state(self._history_index).set_value(history)
+        return None
 
 
 def copy_image(image):

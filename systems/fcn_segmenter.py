@@ -16,6 +16,7 @@ output is evaluated (e.g. only when the map fusion fuses a frame).
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 from shelfpick.models.catalog import NUM_CLASSES
 from shelfpick.perception.camera_model import label_image_to_probabilities
 from shelfpick.perception.segmenter import Segmenter
+from shelfpick.stage_timer import stage
 
 
 class FcnSegmenter(LeafSystem):
@@ -87,6 +89,10 @@ class FcnSegmenter(LeafSystem):
         )
         self.predictions = 0
         """How many times the network ran (for tests and benchmarks; not state)."""
+        # The last frame's digest and probabilities. Drake recomputes the cache whenever the
+        # source's state is rewritten, also when it holds the same frame (a sensor sampling on
+        # demand); the network is deterministic, so an identical frame reuses the result.
+        self._last: tuple[bytes, np.ndarray] | None = None
 
     @property
     def predictor(self):
@@ -98,7 +104,12 @@ class FcnSegmenter(LeafSystem):
             raise ValueError(
                 f"FcnSegmenter got an empty color_image ({color.width()}x{color.height()})"
             )
-        probabilities = np.asarray(self._predictor.predict(color.data[:, :, :3]))
+        digest = hashlib.blake2b(np.ascontiguousarray(color.data), digest_size=16).digest()
+        if self._last is not None and self._last[0] == digest:
+            value.set_value(self._last[1])
+            return
+        with stage("fcn"):
+            probabilities = np.asarray(self._predictor.predict(color.data[:, :, :3]))
         expected = (color.height(), color.width(), self._num_classes)
         if probabilities.shape != expected:
             raise ValueError(
@@ -106,7 +117,10 @@ class FcnSegmenter(LeafSystem):
                 f"{expected}"
             )
         self.predictions += 1
-        value.set_value(np.ascontiguousarray(probabilities, dtype=np.float32))
+        probabilities = np.ascontiguousarray(probabilities, dtype=np.float32)
+        probabilities.flags.writeable = False  # shared by every reuse
+        self._last = (digest, probabilities)
+        value.set_value(probabilities)
 
     def _calc_probabilities(self, context: Context, output) -> None:
         output.set_value(self._probabilities_cache.Eval(context))

@@ -12,7 +12,9 @@ Ports:
 * outputs ``map`` (the ``LabelOccupancyMap``, or None before the first fused frame),
   ``fusion_stats``
   (:class:`FusionStats`), ``last_frame_points_W`` ((M, 3) float32, the last fused frame's points
-  inside the clip box, for the visualizer), ``map_revision`` (1-vector, +1 per fused frame).
+  inside the clip box, for the visualizer), ``map_revision`` (1-vector, +1 per fused frame),
+  ``frames_wanted`` (1-vector: 1 when the gate may fuse a frame within ``frames_lead_s``; see
+  below).
 
 Gate. A periodic unrestricted update at ``period_s`` (the camera rate) reads ``V_WC``, which
 comes from the plant's kinematics, not a timer: when ``|v| > max_speed_m_per_s`` or ``|w| >
@@ -24,6 +26,13 @@ each viewpoint once, so every view weighs the same). Without a clip box a frame 
 are not per-pixel distributions (``perception.input_checks``) as ``bad_input``.
 ``gate_enabled=False`` fuses every frame (for comparisons). Input ports are evaluated only when
 needed (``V_WC`` first), so a skipped frame costs no segmentation.
+
+Frames on demand. ``frames_wanted`` tells the camera source when a frame may be fused soon: the
+camera is still, the dwell ends within ``frames_lead_s``, and the still period's frame cap is
+not reached by the frame this tick fuses (that frame comes from the samples before it). A sensor
+that renders only then (``RgbdTimingModel``'s ``frames_wanted`` input) renders a few frames per
+still period instead of one per camera period, and the frames the gate fuses are the same: the
+lead covers the frames the sensor's lag pairs with the fused one.
 
 State. The map lives in abstract state copy-on-write: a fused frame integrates into a copy of the
 map and stores the copy, so contexts never share a mutable map, while skipped frames (and Drake's
@@ -46,6 +55,7 @@ from shelfpick.perception.camera_model import CameraIntrinsics, depth_image_to_p
 from shelfpick.perception.input_checks import check_probability_image
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.perception.map_integrator import integrate_frame
+from shelfpick.stage_timer import stage
 
 SKIP_REASONS = ("moving", "dwell", "still_cap", "no_clip_box", "bad_input")
 _MAX_LAST_FRAME_POINTS = 20000
@@ -139,6 +149,8 @@ class LabelMapFusion(LeafSystem):
         map_config: The label map's settings (voxel size, labels, clamps, carving).
         period_s: Period of the fusion update (the camera's frame period).
         target_label: The label a target-only map (``map_config.target_only``) keeps.
+        frames_lead_s: How long before the dwell ends ``frames_wanted`` turns 1 (None: two and
+            a half periods, enough for a sensor whose depth lags its color by one frame).
     """
 
     def __init__(
@@ -149,6 +161,7 @@ class LabelMapFusion(LeafSystem):
         *,
         period_s: float = 1.0 / 30.0,
         target_label: int | None = None,
+        frames_lead_s: float | None = None,
     ):
         super().__init__()
         intrinsics = CameraIntrinsics.coerce(intrinsics)
@@ -162,6 +175,11 @@ class LabelMapFusion(LeafSystem):
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"LabelMapFusion period_s must be > 0, got {period_s!r}")
         self._target_label = target_label
+        self._frames_lead_s = 2.5 * period_s if frames_lead_s is None else frames_lead_s
+        if not (math.isfinite(self._frames_lead_s) and self._frames_lead_s >= 0):
+            raise ValueError(
+                f"LabelMapFusion frames_lead_s must be >= 0, got {frames_lead_s!r}"
+            )
 
         self._depth_port = self.DeclareAbstractInputPort(
             "depth_image", AbstractValue.Make(ImageDepth32F())
@@ -196,6 +214,14 @@ class LabelMapFusion(LeafSystem):
             lambda context, output: output.SetFromVector([self._state(context).revision]),
             prerequisites_of_calc=state_only,
         )
+        self.DeclareVectorOutputPort(
+            "frames_wanted", 1,
+            lambda context, output: output.SetFromVector([float(self.frames_wanted(context))]),
+            prerequisites_of_calc={
+                self.time_ticket(), self._V_WC_port.ticket(), self._clip_box_port.ticket(),
+                self.abstract_state_ticket(self._state_index),
+            },
+        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, 0.0, self._update)
 
     @property
@@ -215,15 +241,12 @@ class LabelMapFusion(LeafSystem):
 
     # ---- the gate and the update -----------------------------------------------------------
 
-    def gate_decision(self, context: Context) -> tuple[str, FusionState]:
-        """Returns (``"fuse"`` or a skip reason, the state with the stillness bookkeeping
-        advanced) for the current context, without integrating."""
+    def _stillness(self, context: Context, state: FusionState) -> tuple[bool, float, int]:
+        """(moving, still since when, frames fused this still) at the context's time."""
         config = self._config
-        state = self._state(context)
-        stats = state.stats
-        now = context.get_time()
-        still_since = stats.still_since_s
+        still_since = state.stats.still_since_s
         fused_this_still = state.fused_this_still
+        moving = False
         if config.gate_enabled:
             V_WC = self._V_WC_port.Eval(context)
             angular_speed = float(np.linalg.norm(V_WC[:3]))
@@ -235,7 +258,33 @@ class LabelMapFusion(LeafSystem):
             if moving:
                 still_since, fused_this_still = float("nan"), 0
             elif np.isnan(still_since):
-                still_since = now
+                still_since = context.get_time()
+        return moving, still_since, fused_this_still
+
+    def frames_wanted(self, context: Context) -> bool:
+        """Whether the gate may fuse a frame within ``frames_lead_s`` (the ``frames_wanted``
+        output)."""
+        config = self._config
+        if not config.gate_enabled:
+            return True
+        moving, still_since, fused_this_still = self._stillness(context, self._state(context))
+        cap = config.max_frames_per_still
+        if moving or 0 < cap <= fused_this_still:
+            return False
+        still_for_s = context.get_time() - still_since
+        if (cap - fused_this_still == 1 and still_for_s >= config.dwell_s - 1e-9
+                and self._clip_box_port.Eval(context) is not None):
+            return False  # this tick fuses the last frame of the still (from earlier samples)
+        return still_for_s >= config.dwell_s - self._frames_lead_s - 1e-9
+
+    def gate_decision(self, context: Context) -> tuple[str, FusionState]:
+        """Returns (``"fuse"`` or a skip reason, the state with the stillness bookkeeping
+        advanced) for the current context, without integrating."""
+        config = self._config
+        state = self._state(context)
+        stats = state.stats
+        now = context.get_time()
+        moving, still_since, fused_this_still = self._stillness(context, state)
         state = dataclasses.replace(
             state,
             stats=dataclasses.replace(stats, still_since_s=still_since),
@@ -256,7 +305,8 @@ class LabelMapFusion(LeafSystem):
     def _update(self, context: Context, drake_state: State) -> None:
         decision, state = self.gate_decision(context)
         if decision == "fuse":
-            state, decision, error = self._fuse(context, state)
+            with stage("fusion"):
+                state, decision, error = self._fuse(context, state)
         else:
             error = state.stats.last_error
         stats = state.stats

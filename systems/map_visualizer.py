@@ -39,6 +39,7 @@ from pydrake.systems.framework import Context, LeafSystem
 
 from shelfpick.models.catalog import label_palette_rgb
 from shelfpick.perception.label_map import NO_LABEL
+from shelfpick.stage_timer import stage
 
 _LAST_FRAME_RGB = (40, 200, 220)
 _TARGET_RGB = (255, 60, 20)
@@ -127,10 +128,9 @@ class MapVisualizer(LeafSystem):
             return
         time_s = context.get_time()
         path = self.revision_path(revision)
-        self._draw_map(
-            path, label_map, self._target_points_port.Eval(context),
-            self._frame_points_port.Eval(context),
-        )
+        target_points_W = self._target_points_port.Eval(context)
+        with stage("visualization"):
+            self._draw_map(path, label_map, target_points_W, self._frame_points_port.Eval(context))
         # Times only matter while recording (Meshcat ignores them otherwise): hidden from the
         # animation's start until now, and the older revisions hidden from now on.
         self._meshcat.SetProperty(path, "visible", False, 0.0)

@@ -7,7 +7,8 @@ or the plant's state (``plant_state``, or the plant's own state port when the pl
 builder)::
 
     source (RgbdSensor | driver | replay)
-      -> [RgbdTimingModel]  (optional: depth one frame older than color, as on the real sensor)
+      -> [RgbdTimingModel]  (optional: depth one frame older than color, as on the real sensor;
+                             it renders only the frames the fusion's gate may fuse)
       -> ShelfLocalizer     (checkerboard -> X_WShelf, bin clip boxes; holds the last estimate)
       -> FcnSegmenter       (color -> probabilities)   [or OracleSegmenter: measurement]
       -> LabelMapFusion     (depth + probabilities + X_WC, gated by V_WC; clip box = target bin)
@@ -183,6 +184,12 @@ def add_perception(
     velocity, V_WC = _camera_velocity(builder, source, plant, camera_frame)
     color, depth, X_WC = source.color_image, source.depth_image, source.X_WC
 
+    # The sensor renders only the frames the fusion's gate may fuse (frames_wanted); the
+    # localizer searches those (it needs a still camera too: no clip box is fused before it has
+    # an estimate). The lead covers the frame the timing model pairs with the newest one (its lag)
+    # and the one-tick delay of its samples, with half a period to spare.
+    lag_frames = config.timing.lag_frames if timing is not None else 0
+    frames_lead_s = (lag_frames + 1.5) * config.period_s
     localizer = builder.AddNamedSystem(
         "shelf_localizer",
         ShelfLocalizer(intrinsics, config.localizer, config.target_bin, config.localizer_period_s),
@@ -197,8 +204,11 @@ def add_perception(
         LabelMapFusion(
             intrinsics, config.gating, config.map, period_s=config.period_s,
             target_label=config.target_label if config.map.target_only else None,
+            frames_lead_s=frames_lead_s,
         ),
     )
+    if timing is not None:
+        builder.Connect(fusion.GetOutputPort("frames_wanted"), timing.GetInputPort("frames_wanted"))
     for name, port in (
         ("depth_image", depth), ("probabilities", segmenter.GetOutputPort("probabilities")),
         ("X_WC", X_WC), ("V_WC", V_WC), ("clip_box", localizer.GetOutputPort("target_bin_box_W")),

@@ -40,8 +40,6 @@ context.
 """
 
 import copy
-import dataclasses
-import enum
 
 import numpy as np
 from pydrake.common.value import AbstractValue, Value
@@ -54,8 +52,8 @@ from shelfpick.models.humanoid import (
     BASE_JOINTS,
     LEFT_FINGER_JOINTS,
     RIGHT_FINGER_JOINTS,
+    actuated_position_indices,
     add_humanoid,
-    desired_state_from_positions,
     positions_from_joint_values,
 )
 from shelfpick.models.scene_config import OrderedPlace
@@ -68,7 +66,6 @@ from shelfpick.planning.grip import (
 )
 from shelfpick.planning.look_around import (
     LookAroundConfig,
-    Viewpoint,
     localization_viewpoints,
     look_around_viewpoints,
 )
@@ -83,91 +80,27 @@ from shelfpick.planning.pick_plan import (
     retract_waypoints,
     target_points_array,
 )
-from shelfpick.planning.reach import REACH_INFEASIBLE, ReachPlan, ReachPlanError
+from shelfpick.planning.reach import ReachPlanError
 from shelfpick.planning.trajectories import (
     GripperRamp,
     joint_trajectory,
     sample_trajectory,
     velocity_limits_of,
 )
-
-
-class PickMode(enum.Enum):
-    """The pick's mode (its ``value`` is the ``mode_index`` output)."""
-
-    LOCALIZE_SHELF = 0
-    LOOK_AROUND = 1
-    PLAN_REACH = 2
-    APPROACH = 3
-    GRASP = 4
-    LIFT = 5
-    RETRACT = 6
-    PLACE = 7
-    DONE = 8
-    FAILED = 9
-
-
-class ViewPhase(enum.Enum):
-    """Where a view of LOCALIZE_SHELF or LOOK_AROUND stands."""
-
-    MOVE = 0  # on the way to the viewpoint
-    SETTLE = 1  # there, waiting for the camera to be still
-    CAPTURE = 2  # the view is being captured
-
-
-class PlacePhase(enum.Enum):
-    """Where PLACE stands."""
-
-    CARRY = 0  # the item on its way to the tote
-    RELEASE = 1  # the fingers open over the tote
-
-
-SHELF_NOT_FOUND = "shelf_not_found"
-TARGET_NOT_FOUND = "target_not_found"
-GRASP_FAILED = "grasp_failed"
-DROPPED = "dropped"
-FAILURE_REASONS = (SHELF_NOT_FOUND, TARGET_NOT_FOUND, REACH_INFEASIBLE, GRASP_FAILED, DROPPED)
+from shelfpick.stage_timer import stage
+from shelfpick.systems.pick_memory import (
+    DROPPED,
+    FAILURE_REASONS,
+    GRASP_FAILED,
+    SHELF_NOT_FOUND,
+    TARGET_NOT_FOUND,
+    PickMemory,
+    PickMode,
+    PlacePhase,
+    ViewPhase,
+)
 
 _FINGERS = {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}
-
-
-@dataclasses.dataclass
-class PickMemory:
-    """The controller's abstract state, copied on every update (read it with
-    :meth:`PickingController.memory`). What a runner reads:
-
-    Attributes:
-        mode: The pick's mode.
-        log: ``(t, entry)`` pairs: every mode change and event, in order.
-        X_WShelf: The latched shelf estimate (None before localization).
-        failure_reason: One of ``FAILURE_REASONS`` once FAILED, else "".
-        failure_detail: What failed, in words.
-        plan: The pick's plan (None before PLAN_REACH succeeds); ``arm`` its arm, ``grip_gap_m``
-            the finger gap judged a grip, ``drop_retries_used`` the slips grasped again.
-
-    The rest is the state machine's own: the commanded ``trajectory`` and ``gripper`` ramp, the
-    view or place phase and when it (or the mode) began, the views and the current one.
-    """
-
-    mode: PickMode = PickMode.LOCALIZE_SHELF
-    failure_reason: str = ""
-    failure_detail: str = ""
-    started: bool = False
-    trajectory: PiecewisePolynomial | None = None
-    view_phase: ViewPhase = ViewPhase.MOVE
-    place_phase: PlacePhase = PlacePhase.CARRY
-    phase_start_s: float = 0.0
-    views: list[Viewpoint] = dataclasses.field(default_factory=list)
-    view_index: int = -1
-    status_checked: bool = False
-    X_WShelf: RigidTransform | None = None
-    plan: ReachPlan | None = None
-    arm: str = "left"
-    gripper: GripperRamp = GripperRamp()
-    grip_gap_m: float = float("nan")
-    drop_retries_used: int = 0
-    first_drop_detail: str = ""
-    log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
 
 
 class PickingController(LeafSystem):
@@ -214,6 +147,7 @@ class PickingController(LeafSystem):
         self._index = {
             plant.get_joint(j).name(): k for k, j in enumerate(self._instance_joint_indices())
         }
+        self._actuated = actuated_position_indices(plant, self._humanoid)
         self._base_indices = tuple(self._index[name] for name in BASE_JOINTS)
         self._fingers = {
             arm: tuple(self._index[name] for name in joints) for arm, joints in _FINGERS.items()
@@ -304,15 +238,16 @@ class PickingController(LeafSystem):
     # ---- the state machine -------------------------------------------------------------------
 
     def _update(self, context: Context, state: State) -> None:
-        memory = copy.copy(self.memory(context))
-        memory.log = list(memory.log)
-        t = context.get_time()
         q = self._q_measured(context)
-        if not memory.started:
-            self._start(context, memory, t, q)
-        else:
-            self._step(context, memory, t, q)
-        state.get_mutable_abstract_state(self._memory_index).set_value(memory)
+        with stage("controller"):
+            memory = copy.copy(self.memory(context))
+            memory.log = list(memory.log)
+            t = context.get_time()
+            if not memory.started:
+                self._start(context, memory, t, q)
+            else:
+                self._step(context, memory, t, q)
+            state.get_mutable_abstract_state(self._memory_index).set_value(memory)
 
     def _start(self, context: Context, memory: PickMemory, t: float, q: np.ndarray) -> None:
         """The first update: hold the measured posture, then localize or look around."""
@@ -320,10 +255,11 @@ class PickingController(LeafSystem):
         memory.trajectory = self._trajectory(t, [q, q])
         memory.phase_start_s = t
         if self._config.localize_shelf:
-            memory.views = localization_viewpoints(
-                self._plant, self._humanoid, q, self._config.X_WShelf_prior,
-                self._config.localization_views,
-            )
+            with stage("ik_planning"):
+                memory.views = localization_viewpoints(
+                    self._plant, self._humanoid, q, self._config.X_WShelf_prior,
+                    self._config.localization_views,
+                )
             self._start_view(memory, t, 0)
         else:
             memory.X_WShelf = self._X_WShelf_port.Eval(context)
@@ -366,10 +302,11 @@ class PickingController(LeafSystem):
             self._set_mode(memory, t, PickMode.PLAN_REACH)
             return
         q_now, _ = self._commanded_q(memory, t)
-        memory.views = look_around_viewpoints(
-            self._plant, self._humanoid, q_now, memory.X_WShelf, self._target_bin,
-            self._look_around,
-        )
+        with stage("ik_planning"):
+            memory.views = look_around_viewpoints(
+                self._plant, self._humanoid, q_now, memory.X_WShelf, self._target_bin,
+                self._look_around,
+            )
         self._start_view(memory, t, 0)
 
     def _advance_view(self, memory: PickMemory, t: float) -> bool:
@@ -428,10 +365,12 @@ class PickingController(LeafSystem):
         # From where the look-around left the robot (its last view); the head stays put.
         q_now, _ = self._commanded_q(memory, t)
         try:
-            plan = plan_pick(
-                points_W, centroid_W, memory.X_WShelf, self._target_bin, self._ordered_place,
-                q_now, self._base_indices, self._config.grasp, self._config.reach,
-            )
+            with stage("ik_planning"):
+                plan = plan_pick(
+                    points_W, centroid_W, memory.X_WShelf, self._target_bin,
+                    self._ordered_place, q_now, self._base_indices, self._config.grasp,
+                    self._config.reach,
+                )
         except ReachPlanError as error:
             self._fail(memory, t, error.reason, error.detail)
             return
@@ -551,17 +490,13 @@ class PickingController(LeafSystem):
     # ---- outputs ----------------------------------------------------------------------------
 
     def _calc_desired_state(self, context: Context, output: BasicVector) -> None:
-        memory = self.memory(context)
-        if memory.trajectory is None:
-            q = self._q_measured(context)
-            output.SetFromVector(desired_state_from_positions(self._plant, self._humanoid, q))
-            return
-        q, v = self._commanded_q(memory, context.get_time())
-        desired = desired_state_from_positions(self._plant, self._humanoid, q)
-        v_desired = desired_state_from_positions(self._plant, self._humanoid, v)
-        num = len(desired) // 2
-        desired[num:] = v_desired[:num]
-        output.SetFromVector(desired)
+        with stage("controller"):
+            memory = self.memory(context)
+            if memory.trajectory is None:
+                q, v = self._q_measured(context), np.zeros(self._num_q)
+            else:
+                q, v = self._commanded_q(memory, context.get_time())
+            output.SetFromVector(np.concatenate([q[self._actuated], v[self._actuated]]))
 
     def _calc_gripper_command(self, context: Context, output: BasicVector) -> None:
         memory = self.memory(context)

@@ -44,6 +44,7 @@ from shelfpick.perception.checkerboard_localization import (
     localize_shelf,
     pose_error,
 )
+from shelfpick.stage_timer import stage
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,9 +183,10 @@ class ShelfLocalizer(LeafSystem):
         depth_array = None
         if depth.width() and depth.height():
             depth_array = np.asarray(depth.data[:, :, 0])
-        value.set_value(
-            localize_shelf(color.data, depth_array, self._intrinsics, X_WC, self._config)
-        )
+        with stage("localization"):
+            value.set_value(
+                localize_shelf(color.data, depth_array, self._intrinsics, X_WC, self._config)
+            )
 
     def _estimate(self, context: Context) -> tuple[RigidTransform | None, ShelfLocalizerStatus]:
         held: _Held = context.get_abstract_state(self._held_index).get_value()

@@ -16,6 +16,7 @@ from shelfpick.perception.target_segment import (
     TargetSegmentConfig,
     target_segment,
 )
+from shelfpick.stage_timer import stage
 
 
 class TargetSegmentSystem(LeafSystem):
@@ -69,9 +70,9 @@ class TargetSegmentSystem(LeafSystem):
         return self._segment.Eval(context)
 
     def _calc_segment(self, context: Context, value) -> None:
-        value.set_value(
-            target_segment(self._map_port.Eval(context), self._target_label, self._config)
-        )
+        label_map = self._map_port.Eval(context)
+        with stage("target_segment"):
+            value.set_value(target_segment(label_map, self._target_label, self._config))
 
 
 

@@ -13,7 +13,15 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import Box, RenderEngine, Rgba, SceneGraph
+from pydrake.geometry import (
+    AddContactMaterial,
+    AddRigidHydroelasticProperties,
+    Box,
+    ProximityProperties,
+    RenderEngine,
+    Rgba,
+    SceneGraph,
+)
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
@@ -36,6 +44,7 @@ FLOOR_SIZE_M = (6.0, 6.0, 0.1)
 FLOOR_FRICTION = CoulombFriction(static_friction=0.8, dynamic_friction=0.6)
 FLOOR_RGBA = Rgba(0.55, 0.52, 0.48, 1.0)
 TOTE_RGBA = Rgba(0.15, 0.35, 0.75, 1.0)
+TOTE_FLOOR_COLLISION_THICKNESS_M = 0.04
 PEDESTAL_RGBA = Rgba(0.45, 0.42, 0.40, 1.0)
 
 
@@ -235,6 +244,16 @@ def _add_ordered_place(plant: MultibodyPlant, place: OrderedPlace) -> None:
     }
     for name, (size, p_BottomBox) in boxes.items():
         _register_static_box(plant, name, size, p_WBottom + np.asarray(p_BottomBox), TOTE_RGBA)
+    # The tote stands on its pedestal, so its floor can collide as a thicker slab below the floor's
+    # top face: an item released over the tote lands on it without tunneling through a thin floor
+    # in one time step.
+    if p_WBottom[2] > 0:
+        thickness = min(TOTE_FLOOR_COLLISION_THICKNESS_M, p_WBottom[2] + wall)
+        plant.RegisterCollisionGeometry(
+            plant.world_body(),
+            RigidTransform(p_WBottom + np.array([0.0, 0.0, wall - thickness / 2])),
+            Box(size_x, size_y, thickness), "tote_floor_slab", _rigid_hydroelastic(),
+        )
     if p_WBottom[2] > 0:
         _register_static_box(
             plant,
@@ -245,10 +264,19 @@ def _add_ordered_place(plant: MultibodyPlant, place: OrderedPlace) -> None:
         )
 
 
+def _rigid_hydroelastic() -> ProximityProperties:
+    """Rigid-hydroelastic contact with the floor's friction, as the shelf has: the compliant items
+    landing in the tote get area contact, not a point pushed deep into a thin wall."""
+    properties = ProximityProperties()
+    AddContactMaterial(friction=FLOOR_FRICTION, properties=properties)
+    AddRigidHydroelasticProperties(properties=properties)
+    return properties
+
+
 def _register_static_box(plant, name, size, p_WBox, rgba: Rgba) -> None:
     X_WBox = RigidTransform(p_WBox)
     shape = Box(*size)
-    plant.RegisterCollisionGeometry(plant.world_body(), X_WBox, shape, name, FLOOR_FRICTION)
+    plant.RegisterCollisionGeometry(plant.world_body(), X_WBox, shape, name, _rigid_hydroelastic())
     plant.RegisterVisualGeometry(plant.world_body(), X_WBox, shape, f"{name}_visual", rgba.rgba)
 
 

@@ -62,6 +62,21 @@ def test_network_runs_once_per_color_image_and_only_on_demand():
     assert segmenter.predictions == 2
 
 
+def test_the_same_frame_given_again_reuses_the_prediction():
+    # A sensor holding its last frame rewrites its state each tick: the cache is recomputed but
+    # the network is not run again on identical pixels.
+    segmenter = FcnSegmenter(predictor=_FakePredictor())
+    context = segmenter.CreateDefaultContext()
+    segmenter.get_input_port().FixValue(context, _color(4, 4, 30))
+    first = segmenter.GetOutputPort("probabilities").Eval(context).copy()
+    segmenter.get_input_port().FixValue(context, _color(4, 4, 30))  # a new, equal image
+    np.testing.assert_array_equal(segmenter.GetOutputPort("probabilities").Eval(context), first)
+    assert segmenter.predictions == 1
+    segmenter.get_input_port().FixValue(context, _color(4, 4, 31))
+    assert not np.array_equal(segmenter.GetOutputPort("probabilities").Eval(context), first)
+    assert segmenter.predictions == 2
+
+
 def test_untrained_checkpoint_gives_normalized_probabilities(tmp_path):
     torch.manual_seed(0)
     network = create_model("fcn8s", num_classes=40, width=0.125)

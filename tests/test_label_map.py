@@ -106,8 +106,8 @@ def test_grid_shape_and_memory_of_the_bin():
     assert VoxelGrid(np.eye(4), [0.301, 0.30, 0.45], 0.005).shape == (61, 60, 90)
     label_map = LabelOccupancyMap(np.eye(4), [0.30, 0.30, 0.45])
     assert label_map.grid.num_voxels == 324000 and label_map.num_channels == 40
-    # 40 float32 log-odds, a float32 shift and 2 uint16 counters.
-    assert label_map.nbytes == 324000 * (40 * 4 + 4 + 2 * 2)
+    # 40 float32 log-odds, a float32 shift, 2 uint16 counters and the bool observed mask.
+    assert label_map.nbytes == 324000 * (40 * 4 + 4 + 2 * 2 + 1)
 
 
 def test_points_to_voxels_in_a_rotated_box():
@@ -142,6 +142,33 @@ def test_hit_then_misses_then_hit_follow_the_sequential_rule():
     np.testing.assert_allclose(label_map.log_odds[5], LO + logit(0.9), rtol=1e-6)
     # Untouched voxels keep the prior.
     assert np.all(label_map.log_odds[np.arange(16) != 5] == 0.0)
+
+
+def test_observed_tells_a_voxel_seen_at_even_odds_from_one_never_seen():
+    label_map = small_map(num_labels=2, count_hits=False)
+    # p = 0.5 leaves the log-odds at the prior, 0, as in a voxel never observed.
+    label_map.add_hit_log_odds(np.array([2]), delta_rows(label_map, [2], [0.5, 0.5]))
+    label_map.add_miss(np.array([7]))
+    mask = np.zeros(16, dtype=bool)
+    mask[[9, 11]] = True
+    label_map.add_miss(mask)
+    assert np.all(label_map.log_odds[2] == 0.0) and np.all(label_map.log_odds[0] == 0.0)
+    np.testing.assert_array_equal(np.flatnonzero(label_map.observed), [2, 7, 9, 11])
+    assert label_map.statistics()["voxels_observed"] == 4
+    copy = label_map.copy()
+    label_map.reset()
+    assert not label_map.observed.any() and copy.observed.sum() == 4
+
+
+def test_hit_buffers_are_reused_and_grow_on_demand():
+    label_map = small_map(num_labels=3)
+    voxels, counts, sums = label_map.hit_buffers(10)
+    assert (voxels.dtype, counts.dtype, sums.dtype) == (np.int64, np.int32, np.float32)
+    assert voxels.shape == counts.shape == (10,) and sums.shape == (10, 3)
+    assert label_map.hit_buffers(4)[2] is sums
+    assert label_map.hit_buffers(25)[2].shape == (25, 3)
+    # Not copied: a copy gets its own.
+    assert label_map.copy().hit_buffers(4)[2] is not label_map.hit_buffers(4)[2]
 
 
 def test_label_is_argmax_above_zero_else_no_label():
@@ -254,7 +281,7 @@ def test_save_load_round_trips_exactly(tmp_path):
     assert loaded.grid == label_map.grid
     assert loaded.frames_integrated == 6
     np.testing.assert_array_equal(loaded.log_odds, label_map.log_odds)
-    for name in ("hit_count", "miss_count"):
+    for name in ("hit_count", "miss_count", "observed"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(label_map, name))
         assert getattr(loaded, name).dtype == getattr(label_map, name).dtype
     # The internal representation round-trips too: further updates agree bit for bit.
@@ -295,6 +322,25 @@ def test_load_reads_the_format_before(tmp_path):
     assert loaded.config == label_map.config and loaded.target_label == 7
     assert loaded.frames_integrated == 2
     np.testing.assert_array_equal(loaded.log_odds, label_map.log_odds)
+
+
+def test_load_derives_the_observed_mask_of_a_format_2_file(tmp_path):
+    label_map = small_map(num_labels=2, count_hits=False)
+    label_map.add_hit_log_odds(np.array([1, 3]), delta_rows(label_map, [1, 3], [0.9, 0.3]))
+    label_map.add_miss(np.array([3, 6]))
+    label_map.miss_count[10] = 1
+    label_map.hit_count[12] = 2
+    label_map.save(tmp_path / "new.npz")
+    # The same map as format 2 wrote it: no observed mask.
+    with np.load(tmp_path / "new.npz") as data:
+        arrays = {name: data[name] for name in data.files if name != "observed"}
+    arrays["format_version"] = np.array(2)
+    np.savez_compressed(tmp_path / "format2.npz", **arrays)
+    loaded = LabelOccupancyMap.load(tmp_path / "format2.npz")
+    np.testing.assert_array_equal(loaded.log_odds, label_map.log_odds)
+    # What the values show: log-odds or a shift, or a count.
+    np.testing.assert_array_equal(np.flatnonzero(loaded.observed), [1, 3, 6, 10, 12])
+    assert loaded.observed.dtype == bool
 
 
 def test_load_rejects_other_files(tmp_path):

@@ -4,12 +4,14 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.sensors import ImageDepth32F
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.perception.camera_model import CameraIntrinsics, SceneBox, look_at, render_boxes
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.perception.map_integrator import integrate_frame
+from shelfpick.systems.camera_timing import CameraTimingConfig, RgbdTimingModel
 from shelfpick.systems.label_map_fusion import LabelMapFusion, LabelMapFusionConfig
 
 INTRINSICS = CameraIntrinsics.from_fov_y(80, 60, np.deg2rad(45.0))
@@ -163,3 +165,64 @@ def test_bad_config_raises_naming_the_field():
 def test_gating_config_messages_carry_the_scenario_field_path():
     with pytest.raises(ValueError, match=r"^gating\.dwell_s must be >= 0, got -1\.0$"):
         _config(dwell_s=-1.0).validate("gating")
+
+
+
+def test_the_sensor_renders_only_the_frames_the_gate_fuses():
+    """Fusion and RgbdTimingModel wired as in add_perception: the sensor samples only the two
+    ticks before the fusing one, and the fused pair is the same as with a sample every tick."""
+    fused_pairs, sampled = [], []
+    for on_demand in (True, False):
+        builder = DiagramBuilder()
+        timing = builder.AddSystem(RgbdTimingModel(CameraTimingConfig(period_s=PERIOD_S)))
+        fusion = builder.AddSystem(LabelMapFusion(
+            INTRINSICS, _config(dwell_s=0.35), MAP_CONFIG, period_s=PERIOD_S,
+            frames_lead_s=1.5 * PERIOD_S,
+        ))
+        for name in ("depth_image", "X_WC"):
+            builder.Connect(timing.GetOutputPort(name), fusion.GetInputPort(name))
+        if on_demand:
+            builder.Connect(fusion.GetOutputPort("frames_wanted"),
+                            timing.GetInputPort("frames_wanted"))
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        depth, probabilities, X_WC = _frame()
+        depth_image = ImageDepth32F(INTRINSICS.width, INTRINSICS.height)
+        depth_image.mutable_data[:, :, 0] = depth
+        timing_context = timing.GetMyContextFromRoot(context)
+        timing.GetInputPort("color_image").FixValue(
+            timing_context, ImageRgba8U(INTRINSICS.width, INTRINSICS.height))
+        timing.GetInputPort("depth_image").FixValue(timing_context, depth_image)
+        timing.GetInputPort("X_WC").FixValue(timing_context, X_WC)
+        fusion_context = fusion.GetMyContextFromRoot(context)
+        for name, value in (("probabilities", probabilities), ("V_WC", np.zeros(6)),
+                            ("clip_box", CLIP_BOX)):
+            fusion.GetInputPort(name).FixValue(fusion_context, value)
+        simulator = Simulator(diagram, context)
+        times = []
+        for k in range(8):
+            simulator.AdvanceTo(k * PERIOD_S + PERIOD_S / 2)
+            times.append(timing.GetOutputPort("color_time_s").Eval(timing_context)[0])
+            if _stats(fusion, fusion_context).frames_fused and len(fused_pairs) < (2 - on_demand):
+                fused_pairs.append((times[-2], timing.GetOutputPort("depth_time_s").Eval(
+                    timing_context)[0] if k == 4 else None))
+        sampled.append(sorted({round(t, 6) for t in times if np.isfinite(t)}))
+        assert _stats(fusion, fusion_context).frames_fused == 1
+    # Still from 0, the dwell ends at 0.35: 0.4 fuses the color sampled at 0.3 and the depth at
+    # 0.2; on demand those are the only ticks sampled.
+    assert sampled[0] == [0.2, 0.3]
+    assert sampled[1] == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]
+
+
+def test_frames_are_not_wanted_while_moving_and_always_without_the_gate():
+    moving = np.array([0.0, 0.0, 0.0, 0.02, 0.0, 0.0])
+    fusion, context, _ = _fusion_context(_config(), V_WC=moving)
+    assert fusion.GetOutputPort("frames_wanted").Eval(context)[0] == 0.0
+    fusion, context, _ = _fusion_context(_config(gate_enabled=False), V_WC=moving)
+    assert fusion.GetOutputPort("frames_wanted").Eval(context)[0] == 1.0
+
+
+def test_without_a_clip_box_frames_stay_wanted_while_still():
+    fusion, context, simulator = _fusion_context(_config(), clip_box=None)
+    simulator.AdvanceTo(0.55)
+    assert fusion.GetOutputPort("frames_wanted").Eval(context)[0] == 1.0

@@ -18,7 +18,11 @@ from shelfpick.perception.camera_model import (
     register_frame,
 )
 from shelfpick.perception.label_map import NO_LABEL, LabelMapConfig, LabelOccupancyMap, logit
-from shelfpick.perception.map_integrator import integrate_frame, integrate_points
+from shelfpick.perception.map_integrator import (
+    frame_hit_log_odds,
+    integrate_frame,
+    integrate_points,
+)
 
 LO = float(np.float32(logit(0.12)))
 HI = float(np.float32(logit(0.97)))
@@ -199,6 +203,21 @@ def test_hit_counting_can_be_left_out():
     assert label_map.log_odds[CENTER, 3] == pytest.approx(logit(0.7), rel=1e-5)
 
 
+@pytest.mark.parametrize("count_hits", [True, False])
+def test_observed_marks_hit_and_carved_voxels_even_at_even_odds(count_hits):
+    label_map = make_map(count_hits=count_hits)
+    # Every label at p = 1/6 except label 2 at exactly 0.5: its log-odds stay 0 where hit.
+    row = probabilities_of(2, 0.5)
+    integrate_frame(label_map, depth_of(0.517), image_of(row), INTRINSICS, X_WC)
+    hit = [voxel(1, j, k) for j in range(5) for k in range(5)]
+    carved = [voxel(0, j, k) for j in range(5) for k in range(5)]
+    assert np.all(label_map.log_odds[hit, 2] == 0.0)
+    np.testing.assert_array_equal(np.flatnonzero(label_map.observed), sorted(hit + carved))
+    # Points that fall in the clip box as registered points mark their voxels too.
+    integrate_points(label_map, np.array([[0.555, 0.0, 0.0]]), row[np.newaxis, :])
+    assert label_map.observed[voxel(5, 2, 2)] and label_map.observed.sum() == 51
+
+
 def test_frame_path_matches_registered_points_path():
     rng = np.random.default_rng(7)
     depth = rng.uniform(0.505, 0.595, size=(21, 21)).astype(np.float32)
@@ -214,6 +233,25 @@ def test_frame_path_matches_registered_points_path():
     np.testing.assert_array_equal(by_frame.hit_count, by_points.hit_count)
     np.testing.assert_allclose(by_frame.log_odds, by_points.log_odds, rtol=1e-5, atol=1e-6)
     assert by_frame.hit_count.sum() > 100
+
+
+def test_frame_hit_log_odds_are_the_hits_of_integrate_frame_unapplied():
+    rng = np.random.default_rng(11)
+    depth = rng.uniform(0.505, 0.595, size=(21, 21)).astype(np.float32)
+    logits = rng.normal(size=(21, 21, NUM_LABELS))
+    probabilities = (np.exp(logits) / np.exp(logits).sum(axis=2, keepdims=True)).astype(np.float32)
+    by_frame = make_map(carve_free_space=False)
+    by_frame.add_miss(np.arange(0, 250, 3))
+    by_updates = by_frame.copy()
+    voxels, delta = frame_hit_log_odds(by_updates, depth, probabilities, INTRINSICS, X_WC)
+    # Nothing applied yet.
+    np.testing.assert_array_equal(by_updates.log_odds, by_frame.log_odds)
+    assert not by_updates.voxel_scratch().any()
+    integrate_frame(by_frame, depth, probabilities, INTRINSICS, X_WC)
+    by_updates.add_hit_log_odds(voxels, delta)
+    np.testing.assert_array_equal(by_updates.log_odds, by_frame.log_odds)
+    np.testing.assert_array_equal(np.sort(voxels), np.flatnonzero(by_frame.hit_count))
+    assert delta.shape == (voxels.size, NUM_LABELS) and voxels.size > 20
 
 
 def test_bad_input_is_named():

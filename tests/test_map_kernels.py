@@ -1,4 +1,4 @@
-"""The compiled hit kernels against hand-computed cases and the numpy code they replaced."""
+"""The compiled map kernels against hand-computed cases and the numpy code they replaced."""
 
 import os
 import shutil
@@ -7,12 +7,17 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import scipy.sparse
 
 from shelfpick.perception import _map_kernels
 from shelfpick.perception.camera_model import CameraIntrinsics, invert_pose, look_at
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap, logit
-from shelfpick.perception.map_integrator import _voxelization_arguments, integrate_frame
+from shelfpick.perception.map_integrator import (
+    _carve_free_space,
+    _voxelization_arguments,
+    integrate_frame,
+)
 
 INTRINSICS = CameraIntrinsics(width=40, height=30, fx=200.0, fy=200.0, cx=19.5, cy=14.5)
 
@@ -72,30 +77,64 @@ def numpy_pixels_to_voxels(label_map, depth, X_BoxC):
     return pixel_indices, keys
 
 
-def test_voxelize_matches_the_numpy_pass_exactly():
+def frame_sums(label_map, depth, probabilities, X_WC, label=-1):
+    """The one-pass kernel's outputs for a frame: (num_points, voxels, counts, sums, scratch)."""
+    arguments = _voxelization_arguments(
+        label_map, INTRINSICS, invert_pose(label_map.grid.X_WBox) @ X_WC
+    )
+    capacity = depth.size
+    voxels = np.full(capacity, -7, dtype=np.int64)
+    counts = np.full(capacity, -7, dtype=np.int32)
+    sums = np.full((capacity, 1 if label >= 0 else probabilities.shape[2]), -7.0, np.float32)
+    scratch = np.zeros(label_map.grid.num_voxels, dtype=np.int32)
+    num_points, num_slots = _map_kernels.sum_probabilities_by_voxel(
+        depth, *arguments, probabilities, label, scratch, voxels, counts, sums
+    )
+    return num_points, voxels[:num_slots], counts[:num_slots], sums[:num_slots], scratch
+
+
+def test_one_pass_sums_match_the_numpy_voxelization_exactly():
     label_map = rotated_box_map()
     for seed in range(3):
-        depth, _, X_WC = random_frame(seed)
+        depth, probabilities, X_WC = random_frame(seed)
         X_BoxC = invert_pose(label_map.grid.X_WBox) @ X_WC
-        pixels, keys = _map_kernels.voxelize_depth_image(
-            depth, *_voxelization_arguments(label_map, INTRINSICS, X_BoxC)
-        )
         expected_pixels, expected_keys = numpy_pixels_to_voxels(label_map, depth, X_BoxC)
-        np.testing.assert_array_equal(pixels, expected_pixels)
-        np.testing.assert_array_equal(keys, expected_keys)
         # The frame straddles the box: some pixels in, many out.
-        assert 100 < keys.size < 0.9 * depth.size
+        assert 100 < expected_keys.size < 0.9 * depth.size
+        slots, expected_voxels, expected_counts = _map_kernels.group_points_by_voxel(
+            expected_keys, np.zeros(label_map.grid.num_voxels, dtype=np.int32)
+        )
+        rows = probabilities.reshape(-1, 4)
+        expected_sums = _map_kernels.sum_probability_rows(
+            slots, expected_pixels, rows, expected_voxels.size
+        )
+        num_points, voxels, counts, sums, scratch = frame_sums(
+            label_map, depth, probabilities, X_WC
+        )
+        assert num_points == expected_keys.size
+        np.testing.assert_array_equal(voxels, expected_voxels)
+        np.testing.assert_array_equal(counts, expected_counts)
+        np.testing.assert_array_equal(sums, expected_sums)
+        # One label: that label's column, summed in the same order.
+        _, _, _, label_sums, _ = frame_sums(label_map, depth, probabilities, X_WC, label=3)
+        np.testing.assert_array_equal(label_sums[:, 0], expected_sums[:, 3])
+        # The slots stay marked (slot + 1) until released.
+        np.testing.assert_array_equal(scratch[voxels], np.arange(1, voxels.size + 1))
+        _map_kernels.release_slots(scratch, voxels)
+        assert not scratch.any()
 
 
-def test_voxelize_honors_the_depth_range():
+def test_one_pass_sums_honor_the_depth_range():
     label_map = rotated_box_map(min_depth_m=0.95, max_depth_m=1.05)
-    depth, _, X_WC = random_frame(0)
+    depth, probabilities, X_WC = random_frame(0)
+    everything = frame_sums(rotated_box_map(), depth, probabilities, X_WC)
+    num_points, voxels, counts, _, _ = frame_sums(label_map, depth, probabilities, X_WC)
     X_BoxC = invert_pose(label_map.grid.X_WBox) @ X_WC
-    pixels, _ = _map_kernels.voxelize_depth_image(
-        depth, *_voxelization_arguments(label_map, INTRINSICS, X_BoxC)
-    )
+    pixels, _ = numpy_pixels_to_voxels(label_map, depth, X_BoxC)
     kept = depth.reshape(-1)[pixels]
-    assert pixels.size > 0 and np.all((kept > 0.95) & (kept <= 1.05))
+    in_range = (kept > 0.95) & (kept <= 1.05)
+    assert 0 < num_points == np.count_nonzero(in_range) < everything[0]
+    assert counts.sum() == num_points
 
 
 def test_group_points_by_voxel_numbers_voxels_by_first_point():
@@ -131,26 +170,22 @@ def test_sums_run_in_point_order_as_the_sparse_product_did():
     np.testing.assert_allclose(sums[0], probability_rows[rows[mine]].sum(axis=0), rtol=1e-6)
 
 
-def test_one_pass_target_sums_equal_the_separate_passes():
-    label_map = rotated_box_map()
-    depth, probabilities, X_WC = random_frame(2)
-    arguments = _voxelization_arguments(
-        label_map, INTRINSICS, invert_pose(label_map.grid.X_WBox) @ X_WC
-    )
-    scratch = np.zeros(label_map.grid.num_voxels, dtype=np.int32)
-    num_points, voxels, sums, counts = _map_kernels.sum_label_probability_by_voxel(
-        depth, *arguments, probabilities, 3, scratch
-    )
-    pixels, keys = _map_kernels.voxelize_depth_image(depth, *arguments)
-    slots, expected_voxels, expected_counts = _map_kernels.group_points_by_voxel(keys, scratch)
-    expected_sums = _map_kernels.sum_label_probability(
-        slots, pixels, probabilities.reshape(-1, 4), 3, expected_voxels.size
-    )
-    assert num_points == keys.size
-    np.testing.assert_array_equal(voxels, expected_voxels)
-    np.testing.assert_array_equal(counts, expected_counts)
-    np.testing.assert_array_equal(sums, expected_sums)
-    assert not scratch.any()
+def test_odds_match_the_numpy_passes_to_the_bit():
+    rng = np.random.default_rng(3)
+    counts = rng.integers(1, 30, size=200).astype(np.int32)
+    sums = (rng.random((200, 5)) * counts[:, np.newaxis]).astype(np.float32)
+    sums[0, 0] = 0.0  # clamped up
+    sums[1, 1] = counts[1]  # clamped down
+    low, high = np.float32(1e-6), np.float32(1.0 - 1e-6)
+    # The numpy passes the kernel replaced.
+    mean = sums / counts.astype(np.float32)[:, np.newaxis]
+    np.clip(mean, low, high, out=mean)
+    expected = mean / (1.0 - mean)
+    odds = sums.copy()
+    _map_kernels.mean_probability_odds(odds, counts, low, high)
+    np.testing.assert_array_equal(odds, expected)
+    assert odds.dtype == np.float32
+    np.testing.assert_allclose(odds[0, 0], 1e-6, rtol=1e-3)
 
 
 def test_apply_matches_add_hit_log_odds_to_the_bit():
@@ -168,9 +203,10 @@ def test_apply_matches_add_hit_log_odds_to_the_bit():
         base_log_odds, miss_shift, has_misses = by_kernel.hit_update_arrays()
         _map_kernels.apply_hit_log_odds(
             voxels, delta, base_log_odds, miss_shift, has_misses, by_kernel.hit_count, True,
-            by_kernel.config.log_odds_min, by_kernel.config.log_odds_max,
+            by_kernel.observed, by_kernel.config.log_odds_min, by_kernel.config.log_odds_max,
         )
     np.testing.assert_array_equal(by_kernel.log_odds, by_method.log_odds)
+    np.testing.assert_array_equal(by_kernel.observed, by_method.observed)
     assert np.all(by_kernel.hit_count[voxels] == 4)
 
 
@@ -182,7 +218,7 @@ def test_apply_folds_the_miss_shift_and_saturates_the_hit_count():
     assert has_misses
     _map_kernels.apply_hit_log_odds(
         np.array([0, 1], dtype=np.int64), np.full((2, 1), 0.5, dtype=np.float32),
-        base_log_odds, miss_shift, has_misses, label_map.hit_count, True,
+        base_log_odds, miss_shift, has_misses, label_map.hit_count, True, label_map.observed,
         label_map.config.log_odds_min, label_map.config.log_odds_max,
     )
     # 0 + logit(0.4) = -0.405, then + 0.5.
@@ -190,6 +226,72 @@ def test_apply_folds_the_miss_shift_and_saturates_the_hit_count():
     assert not label_map.log_odds[2:].any()
     assert not miss_shift.any()
     np.testing.assert_array_equal(label_map.hit_count[:3], [1, 65535, 0])
+
+
+def numpy_free_mask(label_map, depth, X_BoxC, hit_voxels):
+    """The numpy carving pass that the kernel replaced, kept as its reference."""
+    config, grid = label_map.config, label_map.grid
+    valid = np.isfinite(depth) & (depth > config.min_depth_m) & (depth <= config.max_depth_m)
+    depth_flat = np.where(valid, depth, np.float32(np.nan)).reshape(-1)
+    X_CBox = invert_pose(X_BoxC)
+    R = X_CBox[:3, :3]
+    corner_C = X_CBox[:3, 3] + R @ (-0.5 * grid.size_m + 0.5 * grid.voxel_size_m)
+    steps = [np.arange(n, dtype=np.float64) * grid.voxel_size_m for n in grid.shape]
+    x, y, z = (
+        (
+            (corner_C[a] + R[a, 0] * steps[0]).astype(np.float32)[:, None, None]
+            + (R[a, 1] * steps[1]).astype(np.float32)[None, :, None]
+            + (R[a, 2] * steps[2]).astype(np.float32)[None, None, :]
+        ).reshape(-1)
+        for a in range(3)
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inverse_z = np.float32(1.0) / z
+        u = x * inverse_z * np.float32(INTRINSICS.fx) + np.float32(INTRINSICS.cx + 1.5)
+        v = y * inverse_z * np.float32(INTRINSICS.fy) + np.float32(INTRINSICS.cy + 1.5)
+        column = u.astype(np.int32) - 1
+        row = v.astype(np.int32) - 1
+    in_view = column.view(np.uint32) < INTRINSICS.width
+    in_view &= row.view(np.uint32) < INTRINSICS.height
+    in_view &= z > np.float32(1e-6)
+    measured = depth_flat.take(np.where(in_view, row * INTRINSICS.width + column, 0))
+    measured[~in_view] = np.nan
+    with np.errstate(invalid="ignore"):
+        free = z < measured - np.float32(config.carve_margin_voxels * grid.voxel_size_m)
+    free[hit_voxels] = False
+    return free
+
+
+@pytest.mark.parametrize(
+    "config",
+    [{}, {"carve_margin_voxels": 2.5}, {"min_depth_m": 0.9, "max_depth_m": 1.1}],
+)
+def test_carving_matches_the_numpy_pass_exactly(config):
+    rng = np.random.default_rng(5)
+    label_map = rotated_box_map(**config)
+    grid = label_map.grid
+    # Earlier misses, some down at the floor of the shift, so that the update's clamp shows.
+    for _ in range(12):
+        label_map.add_miss(rng.permutation(grid.num_voxels)[: grid.num_voxels // 3])
+    label_map.miss_count[:50] = 65535
+    for seed in range(3):
+        depth, _, X_WC = random_frame(seed)
+        X_BoxC = invert_pose(grid.X_WBox) @ X_WC
+        hit_voxels = rng.permutation(grid.num_voxels)[:200]
+        free = numpy_free_mask(label_map, depth, X_BoxC, hit_voxels)
+        assert 100 < np.count_nonzero(free) < 0.9 * grid.num_voxels
+        expected = label_map.copy()
+        expected.add_miss(free)
+        counts = expected.miss_count
+        np.add(counts, 1, out=counts, where=free & (counts < 65535))
+        scratch = np.zeros(grid.num_voxels, dtype=np.int32)
+        scratch[hit_voxels] = 1
+        carved = _carve_free_space(label_map, depth, INTRINSICS, X_BoxC, scratch)
+        assert carved == np.count_nonzero(free)
+        np.testing.assert_array_equal(label_map.log_odds, expected.log_odds)
+        np.testing.assert_array_equal(label_map.miss_count, expected.miss_count)
+        np.testing.assert_array_equal(label_map.observed, expected.observed)
+        assert np.all(label_map.miss_count[:50] == 65535)
 
 
 def test_target_only_map_equals_the_target_channel_of_a_full_map():
@@ -237,5 +339,5 @@ def test_an_unwritable_disk_cache_only_warns(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     # One warning per kernel, and the kernels ran (compiled in memory).
-    assert int(result.stdout.strip().splitlines()[-1]) == 7
+    assert int(result.stdout.strip().splitlines()[-1]) == 11
     assert not list(tmp_path.glob("**/*.nbi"))

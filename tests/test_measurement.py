@@ -1,5 +1,6 @@
 """Tests of the ground-truth measurement: solids, IU, centroid error, single view, success."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from shelfpick.perception.voxel_grid import VoxelGrid
 from shelfpick.scenarios import measurement
 from shelfpick.scenarios.measurement import (
     TargetTruth,
+    TruthVoxels,
     measure_map_segment,
     measure_segment,
     points_inside_item,
@@ -76,6 +78,24 @@ def test_perfect_segment_scores_one_and_half_a_segment_scores_a_half():
     assert np.isnan(empty.box_iou) and empty.as_dict()["box_iou"] is None
 
 
+def test_truth_voxels_are_reused_while_the_item_rests_and_redone_when_it_moves():
+    grid, truth, in_box = grid_and_truth()
+    voxels = TruthVoxels()
+    box, solid = voxels.get(grid, truth)
+    np.testing.assert_array_equal(box, in_box)
+    np.testing.assert_array_equal(solid, in_box)
+    resting = dataclasses.replace(truth, X_WItem=RigidTransform([2e-5, 0.0, 0.0]))
+    assert voxels.get(grid, resting)[1] is solid  # moved far less than a voxel: reused
+    moved = dataclasses.replace(truth, X_WItem=RigidTransform([0.01, 0.0, 0.0]))
+    box_moved, solid_moved = voxels.get(grid, moved)
+    assert box_moved.sum() == 288 and not box_moved[0].any()  # 1 cm on: the -x layer is out
+    np.testing.assert_array_equal(solid_moved, box_moved)
+    # Measures with the reused voxels are those of a fresh voxelization.
+    assert measure_segment(grid, in_box, [0.01, 0, 0], moved, voxels) == measure_segment(
+        grid, in_box, [0.01, 0, 0], moved
+    )
+
+
 def _single_view_of_a_box():
     """A crayola-sized box (label 2) on the floor of a 30 cm box grid, seen once from the front
     and above; the truth and the map of that one frame."""
@@ -106,6 +126,34 @@ def test_single_view_map_goes_through_the_same_segment_completed_and_shell_only(
     assert target_pixel_count(frame.probabilities, 3) == 0
     empty = measure_map_segment(view_map, 3, True, truth)
     assert empty.as_dict() == {"box_iou": None, "volume_iou": None, "centroid_error_m": None}
+
+
+def test_the_fitted_model_is_reported_with_its_errors_from_the_truth():
+    # The crayola box (catalog label 7) seen once from the front and above: the fit fills the
+    # hidden back from the catalog's size, where the shell's centroid stays on the seen faces.
+    grid = VoxelGrid(RigidTransform([0.0, 0.0, 0.15]).GetAsMatrix4(), [0.3, 0.3, 0.3], 0.005)
+    X_WItem = RigidTransform(RollPitchYaw(0, 0, np.deg2rad(20)), [0.01, -0.02, 0.0175])
+    truth = TargetTruth(X_WItem=X_WItem, box_size_m=np.array([0.10, 0.075, 0.035]),
+                        p_WCenter=X_WItem.translation(), item_name="crayola_24_ct")
+    floor = SceneBox(RigidTransform([0.0, 0.0, -0.005]), np.array([0.3, 0.3, 0.01]), 0)
+    intrinsics = CameraIntrinsics.from_fov_y(160, 120, np.deg2rad(45.0))
+    X_WC = look_at([0.5, 0.0, 0.35], [0.0, 0.0, 0.02])
+    frame = render_boxes([floor, SceneBox(X_WItem, truth.box_size_m, 7)], intrinsics, X_WC,
+                         num_labels=40, true_label_probability=0.9)
+    view_map = single_view_map(grid, LabelMapConfig(), 7, frame.depth, frame.probabilities,
+                               intrinsics, RigidTransform(X_WC))
+    fit = measurement.measure_model_fit(view_map, truth)
+    assert fit["ok"] and fit["shape"] == "box", fit
+    assert fit["position_error_m"] < 0.008
+    assert fit["orientation_error_deg"] < 10.0
+    np.testing.assert_allclose(np.asarray(fit["X_WModel"])[:3, 3], X_WItem.translation(),
+                               atol=0.008)
+    shell = measure_map_segment(view_map, 7, False, truth)
+    assert fit["position_error_m"] < shell.centroid_error_m
+    # A map without the target: a refused fit with its reason, not an exception.
+    refused = measurement.measure_model_fit(view_map, dataclasses.replace(
+        truth, item_name="dove_beauty_bar"))
+    assert refused["ok"] is False and refused["reason"]
 
 
 @pytest.fixture(scope="module")

@@ -49,8 +49,8 @@ def test_default_scenario_loads_and_validates():
     assert isinstance(scenario.camera, CameraConfig)
     assert (scenario.camera.width, scenario.camera.height) == (640, 480)
     assert scenario.camera.renderer_class == "RenderEngineVtk"
-    assert scenario.plant_config.time_step == pytest.approx(2e-3)
-    assert scenario.plant_config.discrete_contact_approximation == "sap"
+    assert scenario.plant_config.time_step == pytest.approx(5e-3)
+    assert scenario.plant_config.discrete_contact_approximation == "similar"
     # The robot stands in front of the picking face (x = 0.436) facing -x.
     assert 0.436 + 0.6 <= scenario.robot.base_x_m <= 0.436 + 0.8
     assert scenario.robot.base_yaw_deg == pytest.approx(180.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
@@ -34,10 +35,13 @@ def test_sampled_items_start_the_drop_height_above_the_floor():
     np.testing.assert_allclose(bottom_m, -box_W.half_size_m[2] + DROP_HEIGHT_M, atol=1e-9)
 
 
-def test_light_item_dropped_on_its_edge_stays_where_it_lands():
+# The scenarios' plant (5 ms, "similar") and the earlier one (2 ms, "sap").
+@pytest.mark.parametrize("time_step, approximation", [(0.005, "similar"), (0.002, "sap")])
+def test_light_item_dropped_on_its_edge_stays_where_it_lands(time_step, approximation):
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap"), builder
+        MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation=approximation),
+        builder,
     )
     add_shelf(plant, X_WSHELF_SCENE_006)
     body = plant.GetBodyByName(ITEM_BODY_NAME, add_item(plant, TOOTHBRUSH))

@@ -39,8 +39,8 @@ ordered_place:
   wall_thickness_m: 0.01
 
 plant_config:
-  time_step: 0.002
-  discrete_contact_approximation: sap
+  time_step: 0.005
+  discrete_contact_approximation: similar
 
 camera:
   name: head_camera

@@ -1,0 +1,103 @@
+"""The PickingController's state: its modes and phases (Enums) and its memory (abstract state).
+
+:class:`PickMemory` is the one abstract state of
+:class:`~shelfpick.systems.picking_controller.PickingController`; each mode has one handler there.
+"""
+
+import dataclasses
+import enum
+
+from pydrake.math import RigidTransform
+from pydrake.trajectories import PiecewisePolynomial
+
+from shelfpick.planning.look_around import Viewpoint
+from shelfpick.planning.reach import REACH_INFEASIBLE, ReachPlan
+from shelfpick.planning.trajectories import GripperRamp
+
+
+class PickMode(enum.Enum):
+    """The pick's mode (its ``value`` is the ``mode_index`` output)."""
+
+    LOCALIZE_SHELF = 0
+    LOOK_AROUND = 1
+    PLAN_REACH = 2
+    APPROACH = 3
+    GRASP = 4
+    LIFT = 5
+    RETRACT = 6
+    PLACE = 7
+    DONE = 8
+    FAILED = 9
+
+
+class ViewPhase(enum.Enum):
+    """Where a view of LOCALIZE_SHELF or LOOK_AROUND stands."""
+
+    MOVE = 0  # on the way to the viewpoint
+    SETTLE = 1  # there, waiting for the camera to be still
+    CAPTURE = 2  # the view is being captured
+
+
+class PlacePhase(enum.Enum):
+    """Where PLACE stands."""
+
+    CARRY = 0  # the item on its way to the tote
+    RELEASE = 1  # the fingers open over the tote
+
+
+SHELF_NOT_FOUND = "shelf_not_found"
+TARGET_NOT_FOUND = "target_not_found"
+GRASP_FAILED = "grasp_failed"
+DROPPED = "dropped"
+FAILURE_REASONS = (SHELF_NOT_FOUND, TARGET_NOT_FOUND, REACH_INFEASIBLE, GRASP_FAILED, DROPPED)
+
+
+
+@dataclasses.dataclass
+class PickMemory:
+    """The controller's abstract state, copied on every update (read it with
+    :meth:`PickingController.memory`). What a runner reads:
+
+    Attributes:
+        mode: The pick's mode.
+        log: ``(t, entry)`` pairs: every mode change and event, in order.
+        X_WShelf: The latched shelf estimate (None before localization).
+        failure_reason: One of ``FAILURE_REASONS`` once FAILED, else "".
+        failure_detail: What failed, in words.
+        plan: The pick's plan (None before PLAN_REACH succeeds); ``arm`` its arm, ``grip_gap_m``
+            the finger gap judged a grip, ``drop_retries_used`` the slips grasped again.
+
+    The rest is the state machine's own: the commanded ``trajectory`` and ``gripper`` ramp, the
+    view or place phase and when it (or the mode) began, the views and the current one.
+    """
+
+    mode: PickMode = PickMode.LOCALIZE_SHELF
+    failure_reason: str = ""
+    failure_detail: str = ""
+    started: bool = False
+    trajectory: PiecewisePolynomial | None = None
+    view_phase: ViewPhase = ViewPhase.MOVE
+    place_phase: PlacePhase = PlacePhase.CARRY
+    phase_start_s: float = 0.0
+    views: list[Viewpoint] = dataclasses.field(default_factory=list)
+    view_index: int = -1
+    status_checked: bool = False
+    X_WShelf: RigidTransform | None = None
+    plan: ReachPlan | None = None
+    arm: str = "left"
+    gripper: GripperRamp = GripperRamp()
+    grip_gap_m: float = float("nan")
+    drop_retries_used: int = 0
+    first_drop_detail: str = ""
+    log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
+
+    def __deepcopy__(self, memo):
+        # A stored memory is never changed in place (``_update`` changes a copy and stores it),
+        # so Drake's state copies may share it instead of deep-copying plans and trajectories.
+        return self
+
+
+__all__ = [
+    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PickMemory", "PickMode", "PlacePhase",
+    "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
+]
