@@ -190,8 +190,9 @@ class RgbdTimingModel(LeafSystem):
 
     def _sample(self, context: Context, state: State) -> EventStatus | None:
         if self._wanted_in.HasValue(context) and self._wanted_in.Eval(context)[0] < 0.5:
-            # Nothing changed: Drake then keeps every cache computed from the held frames (the
-            # FCN's probabilities of the held color frame are not computed again).
+            # Nothing changed. Alone, Drake then keeps the caches computed from the held frames;
+            # in a diagram whose other systems update on the same tick it recomputes them anyway
+            # (the FCN therefore reuses its prediction for an identical frame itself).
             return EventStatus.DidNothing()
         now = context.get_time()
         with stage("rendering"):
