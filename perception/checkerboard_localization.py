@@ -42,6 +42,7 @@ from shelfpick.perception.checkerboard_detection import (
     detect_in_plate_crops,
     to_gray,
 )
+from shelfpick.perception.input_checks import check_depth_range
 
 
 @dataclasses.dataclass
@@ -103,13 +104,7 @@ class CheckerboardLocalizerConfig:
                 f"{prefix}.polygon_shrink_px must be finite and >= 0, got "
                 f"{self.polygon_shrink_px!r}"
             )
-        if not self.min_depth_m >= 0:
-            raise ValueError(f"{prefix}.min_depth_m must be >= 0, got {self.min_depth_m!r}")
-        if not self.max_depth_m > self.min_depth_m:
-            raise ValueError(
-                f"{prefix}.max_depth_m must be > min_depth_m ({self.min_depth_m!r}), got "
-                f"{self.max_depth_m!r}"
-            )
+        check_depth_range(prefix, self.min_depth_m, self.max_depth_m)
         if not (0 < self.plate_brightness_fraction <= 1):
             raise ValueError(
                 f"{prefix}.plate_brightness_fraction must be in (0, 1], got "

@@ -57,3 +57,17 @@ def check_probability_image(
             f"(tolerance {tolerance:g})"
         )
     return array
+
+
+def check_depth_range(prefix: str, min_depth_m: float, max_depth_m: float) -> None:
+    """Checks a sensor's usable depth range: ``0 <= min_depth_m < max_depth_m``.
+
+    Raises:
+        ValueError: naming ``{prefix}.min_depth_m`` or ``{prefix}.max_depth_m`` and its value.
+    """
+    if not min_depth_m >= 0:
+        raise ValueError(f"{prefix}.min_depth_m must be >= 0, got {min_depth_m!r}")
+    if not max_depth_m > min_depth_m:
+        raise ValueError(
+            f"{prefix}.max_depth_m must be > min_depth_m ({min_depth_m!r}), got {max_depth_m!r}"
+        )

@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from shelfpick.perception.input_checks import check_depth_range
+
 MIN_VOXEL_SIZE_M = 0.001
 MAX_VOXEL_SIZE_M = 0.01
 
@@ -90,13 +92,7 @@ class LabelMapConfig:
                 f"{prefix}.carve_margin_voxels must be finite and >= 0, got "
                 f"{self.carve_margin_voxels!r}"
             )
-        if not self.min_depth_m >= 0:
-            raise ValueError(f"{prefix}.min_depth_m must be >= 0, got {self.min_depth_m!r}")
-        if not self.max_depth_m > self.min_depth_m:
-            raise ValueError(
-                f"{prefix}.max_depth_m must be > min_depth_m ({self.min_depth_m!r}), got "
-                f"{self.max_depth_m!r}"
-            )
+        check_depth_range(prefix, self.min_depth_m, self.max_depth_m)
 
     @property
     def num_channels(self) -> int:

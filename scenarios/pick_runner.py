@@ -174,7 +174,7 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
         # No plan was reached (a failure or a crash): save the map as it stands.
         measurer.final_map = _try(lambda: read_port(systems.fusion, "map", context))
     tick = time.perf_counter()
-    with stage("output_writing"):
+    with stage("output_writing", inclusive=True):
         _write_files(writer, scenario, systems, measurer, meshcat if recording else None)
     timings["write_outputs_s"] = time.perf_counter() - tick
     timings["total_wall_s"] = time.perf_counter() - wall_start

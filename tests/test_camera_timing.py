@@ -13,19 +13,24 @@ from shelfpick.systems.camera_timing import CameraTimingConfig, RgbdTimingModel,
 PERIOD_S = 0.1
 
 
+def _feed_frame(model, context, k):
+    """Frame k: pixels = k, depth = k, X_WC.x = k."""
+    color = ImageRgba8U(4, 3)
+    color.mutable_data[:] = k
+    depth = ImageDepth32F(4, 3)
+    depth.mutable_data[:] = float(k)
+    model.GetInputPort("color_image").FixValue(context, color)
+    model.GetInputPort("depth_image").FixValue(context, depth)
+    model.GetInputPort("X_WC").FixValue(context, RigidTransform([float(k), 0.0, 0.0]))
+
+
 def _run_ticks(config, ticks=4):
     """Feeds frame k (pixels = k, X_WC.x = k) during tick k; returns the model and context."""
     model = RgbdTimingModel(config)
     context = model.CreateDefaultContext()
     simulator = Simulator(model, context)
     for k in range(ticks):
-        color = ImageRgba8U(4, 3)
-        color.mutable_data[:] = k
-        depth = ImageDepth32F(4, 3)
-        depth.mutable_data[:] = float(k)
-        model.GetInputPort("color_image").FixValue(context, color)
-        model.GetInputPort("depth_image").FixValue(context, depth)
-        model.GetInputPort("X_WC").FixValue(context, RigidTransform([float(k), 0.0, 0.0]))
+        _feed_frame(model, context, k)
         simulator.AdvanceTo(k * PERIOD_S + PERIOD_S / 2)
     return model, context
 
@@ -102,13 +107,7 @@ def _run_wanted(wanted_per_tick):
     simulator = Simulator(model, context)
     outputs = []
     for k, wanted in enumerate(wanted_per_tick):
-        color = ImageRgba8U(4, 3)
-        color.mutable_data[:] = k
-        depth = ImageDepth32F(4, 3)
-        depth.mutable_data[:] = float(k)
-        model.GetInputPort("color_image").FixValue(context, color)
-        model.GetInputPort("depth_image").FixValue(context, depth)
-        model.GetInputPort("X_WC").FixValue(context, RigidTransform([float(k), 0.0, 0.0]))
+        _feed_frame(model, context, k)
         model.GetInputPort("frames_wanted").FixValue(context, [wanted])
         simulator.AdvanceTo(k * PERIOD_S + PERIOD_S / 2)
         empty = model.GetOutputPort("color_image").Eval(context).width() == 0
