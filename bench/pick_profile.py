@@ -40,6 +40,7 @@ STAGES = (
     ("localization", "shelf localization"),
     ("fusion", "map fusion"),
     ("target_segment", "target segment"),
+    ("model_fit", "model fit"),
     ("ik_planning", "IK and planning"),
     ("controller", "controller (per step)"),
     ("visualization", "map visualizer"),

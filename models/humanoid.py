@@ -82,7 +82,9 @@ RIGHT_TOOL_FRAME = "right_hand_tool"
 
 GRIPPER_OPEN_M = 0.10  # per finger: 0.20 m between the pads
 GRIPPER_CLOSED_M = 0.0  # pads touching; on an item of width w the PD squeezes with kp w / 2
-SQUAT_RANGE_M = (-0.20, 0.0)
+# The pelvis joint squats down 0.20 m and lifts the torso up 0.15 m (a torso lift, as mobile
+# manipulators have): with shoulders at 1.25 m standing, rows D-F (floors at 1.33 m) need the lift.
+SQUAT_RANGE_M = (-0.20, 0.15)
 FINGER_PAD_MU = 1.2
 ROBOT_MU = 0.6
 

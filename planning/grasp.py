@@ -263,13 +263,20 @@ def finger_openings_m(item_width_m: float, config: GraspConfig) -> tuple[float, 
 
 
 def tool_height_and_pitch(
-    centroid_z_Bin: float, floor_z_Bin: float, lip_z_Bin: float, config: GraspConfig
+    centroid_z_Bin: float,
+    floor_z_Bin: float,
+    lip_z_Bin: float,
+    config: GraspConfig,
+    lever_m: float = WRIST_TO_TOOL_M,
 ) -> tuple[float, float]:
     """Returns the tool's height in the bin frame and the approach's downward pitch (rad).
 
     Height and pitch depend on each other: a low tool needs the hand pitched down so the wrist
     (and the forearm behind it) clears the lip, and a pitched hand reaches lower with its
     fingertips, which raises the lowest tool height. Fixed-point steps settle both.
+
+    ``lever_m`` is how far behind the tool the forearm passes over the lip: the wrist's
+    distance for a tool near the opening, more for a deep grasp (which then needs less pitch).
     """
     pitch_rad = 0.0
     for _ in range(50):
@@ -280,7 +287,7 @@ def tool_height_and_pitch(
         wrist_rise_needed_m = (
             lip_z_Bin + FOREARM_RADIUS_M + config.wrist_lip_clearance_m - tool_z_Bin
         )
-        sin_pitch = np.clip(wrist_rise_needed_m / WRIST_TO_TOOL_M, 0.0, 1.0)
+        sin_pitch = np.clip(wrist_rise_needed_m / max(lever_m, WRIST_TO_TOOL_M), 0.0, 1.0)
         pitch_rad = float(min(np.arcsin(sin_pitch), np.deg2rad(config.max_pitch_deg)))
     return tool_z_Bin, pitch_rad
 

@@ -28,6 +28,25 @@ def empty_grip_detail(gap_m: float, empty_gap_m: float) -> str:
     return ""
 
 
+def wide_grip_detail(gap_m: float, item_width_m: float, tolerance_m: float) -> str:
+    """Returns why the closed fingers hold something other than the item ("" when the gap fits).
+
+    A gap wider than the item (its fitted model's extent along the closing axis) means the
+    fingers stopped on something wider: a neighbour, the item's far edge, a wall.
+
+    Args:
+        gap_m: The finger gap after closing.
+        item_width_m: The item's width along the closing axis.
+        tolerance_m: How much wider the gap may be.
+    """
+    if gap_m > item_width_m + tolerance_m:
+        return (
+            f"the fingers stopped {gap_m * 1000:.1f} mm apart on an item "
+            f"{item_width_m * 1000:.1f} mm wide: they hold something else"
+        )
+    return ""
+
+
 def slip_detail(
     gap_m: float, grip_gap_m: float, drop_gap_m: float, empty_gap_m: float, during: str
 ) -> str:

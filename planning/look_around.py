@@ -203,6 +203,20 @@ def _viewpoints_at(
     return viewpoints
 
 
+def head_angles_toward(
+    plant: MultibodyPlant, humanoid: ModelInstanceIndex, q: np.ndarray, p_WAim: np.ndarray
+) -> tuple[float, float]:
+    """Returns the ``(head_pan, head_tilt)`` that aim the head camera at ``p_WAim`` from the
+    humanoid's posture ``q`` (its other joints as they are), clamped to the joints' limits."""
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, humanoid, np.asarray(q, dtype=float))
+    pan = plant.GetJointByName(HEAD_JOINTS[0], humanoid)
+    tilt = plant.GetJointByName(HEAD_JOINTS[1], humanoid)
+    _aim(context, plant.GetFrameByName(CAMERA_FRAME, humanoid), pan, tilt,
+         np.asarray(p_WAim, dtype=float), use_pan=True)
+    return float(pan.get_angle(context)), float(tilt.get_angle(context))
+
+
 def _aim(context, camera_frame, pan, tilt, p_WAim: np.ndarray, use_pan: bool) -> bool:
     """Pans/tilts so the optical axis passes through ``p_WAim``; returns whether it clamped.
 

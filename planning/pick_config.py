@@ -12,6 +12,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from shelfpick.planning.grasp import GraspConfig
+from shelfpick.planning.grasp_candidates import GraspCandidatesConfig
 from shelfpick.planning.look_around import LocalizationViewsConfig
 from shelfpick.planning.reach import ReachConfig
 
@@ -38,7 +39,19 @@ class PickingControllerConfig:
             ``dropped``. A slip on the way to the tote is ``dropped`` at once: the item is no
             longer where the plan grasps.
         update_period_s: The state machine's period.
+        wide_grip_tolerance_m: After closing, a finger gap wider than the grasped item's width
+            (from its fitted model) by more than this means the fingers stopped on something
+            else (a neighbour, the item's edge), and the grasp failed.
+        max_ik_candidates: How many grasp candidates the reach IK tries at most.
+        place_check: After the release, withdraw the arm and look into the tote with the head
+            camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
+            DONE only when the tote holds something, else it fails as ``place_failed``.
+        place_check_settle_s: How long the head holds still before the look is judged (the
+            sensor renders after the gate's dwell, and delivers its lagged frames).
+        place_check_min_pixels: Depth returns inside the tote, above its floor, that mean
+            something lies there.
         grasp: Grasp decision numbers.
+        grasp_candidates: The grasp candidates' numbers.
         reach: Reach IK numbers.
     """
 
@@ -56,7 +69,15 @@ class PickingControllerConfig:
     drop_gap_m: float = 0.025
     drop_retries: int = 1
     update_period_s: float = 0.01
+    wide_grip_tolerance_m: float = 0.025
+    max_ik_candidates: int = 4
+    place_check: bool = True
+    place_check_settle_s: float = 1.0
+    place_check_min_pixels: int = 40
     grasp: GraspConfig = dataclasses.field(default_factory=GraspConfig)
+    grasp_candidates: GraspCandidatesConfig = dataclasses.field(
+        default_factory=GraspCandidatesConfig
+    )
     reach: ReachConfig = dataclasses.field(default_factory=ReachConfig)
 
     def validate(self, prefix: str = "PickingControllerConfig") -> None:
@@ -66,7 +87,8 @@ class PickingControllerConfig:
             prefix: How the message names this config.
         """
         for name in ("capture_s", "close_s", "grip_check_s", "release_s", "empty_gap_m",
-                     "drop_gap_m"):
+                     "drop_gap_m", "wide_grip_tolerance_m", "place_check_settle_s",
+                     "place_check_min_pixels"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{prefix}.{name} must be >= 0, got {value!r}")
@@ -79,10 +101,16 @@ class PickingControllerConfig:
             raise ValueError(
                 f"{prefix}.drop_retries must be an integer >= 0, got {self.drop_retries!r}"
             )
+        if int(self.max_ik_candidates) != self.max_ik_candidates or self.max_ik_candidates < 1:
+            raise ValueError(
+                f"{prefix}.max_ik_candidates must be an integer >= 1, got "
+                f"{self.max_ik_candidates!r}"
+            )
         if self.speed_fraction > 1:
             raise ValueError(f"{prefix}.speed_fraction must be <= 1, got {self.speed_fraction!r}")
         self.localization_views.validate(f"{prefix}.localization_views")
         self.grasp.validate(f"{prefix}.grasp")
+        self.grasp_candidates.validate(f"{prefix}.grasp_candidates")
         self.reach.validate(f"{prefix}.reach")
 
 

@@ -18,12 +18,20 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.planning.grasp import (
     GraspConfig,
+    GraspDecision,
     GraspDecisionError,
     decide_grasp,
     place_tool_position_W,
 )
+from shelfpick.planning.grasp_candidates import (
+    GraspCandidate,
+    GraspCandidatesConfig,
+    TargetBox,
+    grasp_candidates,
+)
 from shelfpick.planning.reach import (
     REACH_INFEASIBLE,
+    PlanningModel,
     ReachConfig,
     ReachPlan,
     ReachPlanError,
@@ -68,8 +76,17 @@ def plan_pick(
     base_indices: Sequence[int],
     grasp_config: GraspConfig | None = None,
     reach_config: ReachConfig | None = None,
+    target_box: TargetBox | None = None,
+    obstacle_points_W: np.ndarray | None = None,
+    candidates_config: GraspCandidatesConfig | None = None,
+    max_ik_candidates: int = 4,
 ) -> ReachPlan:
     """Decides the grasp and plans the reach, the lift, the retract and the place.
+
+    With ``target_box`` (the fitted model) the grasp candidates on it are tried best first, at
+    most ``max_ik_candidates`` of them through the reach IK; the first feasible one is the plan.
+    When none is feasible, or without a box, the grasp comes from the segment's voxels
+    (:func:`shelfpick.planning.grasp.decide_grasp`, the fallback).
 
     Args:
         target_points_W: (N, 3) centers of the target's occupied voxels (N > 0).
@@ -82,32 +99,98 @@ def plan_pick(
         base_indices: Positions of the base joints in ``q_now``.
         grasp_config: Grasp decision numbers.
         reach_config: Reach IK numbers.
+        target_box: The target's fitted model as a box, or None.
+        obstacle_points_W: (K, 3) other items' occupied voxels (the candidates' clearance).
+        candidates_config: The candidates' numbers.
+        max_ik_candidates: How many candidates the reach IK tries at most.
 
     Raises:
-        ReachPlanError: ``reach_infeasible`` when no grasp fits the item or a posture has no IK
-            solution; the detail says which.
+        ReachPlanError: ``reach_infeasible`` when no grasp fits the item or no posture has an
+            IK solution; the detail says why for each tried.
         ValueError: for malformed input.
     """
     grasp_config = grasp_config or GraspConfig()
-    try:
-        grasp = decide_grasp(
-            target_points_W,
-            centroid_W,
-            X_WShelf,
-            bin_name,
-            base_pose_W(q_now, base_indices),
-            grasp_config,
-        )
-    except GraspDecisionError as error:
-        raise ReachPlanError(REACH_INFEASIBLE, str(error)) from error
     model = build_planning_model(X_WShelf)
+    X_WBase = base_pose_W(q_now, base_indices)
+    candidates: list[GraspCandidate] = []
+    if target_box is not None:
+        candidates = grasp_candidates(
+            target_box, X_WShelf, bin_name, X_WBase, obstacle_points_W, grasp_config,
+            candidates_config,
+        )
+        tried = 0
+        for candidate in candidates:
+            if candidate.refused or tried >= max_ik_candidates:
+                continue
+            tried += 1
+            try:
+                plan = _plan_decision(model, q_now, candidate.decision, ordered_place,
+                                      grasp_config, reach_config)
+            except ReachPlanError as error:
+                candidate.outcome = f"IK failed: {error.detail}"
+                continue
+            candidate.outcome = "planned"
+            plan.candidates = candidates
+            return plan
+    fallback = GraspCandidate(
+        name="front pinch on the segment's voxels (fallback)", kind="front", arm="", score=0.0,
+        decision=None,
+    )
+    candidates.append(fallback)
+    try:
+        decision = decide_grasp(
+            target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
+        )
+        fallback.arm = decision.arm
+        plan = _plan_decision(model, q_now, decision, ordered_place, grasp_config, reach_config)
+    except (GraspDecisionError, ReachPlanError) as error:
+        detail = error.detail if isinstance(error, ReachPlanError) else str(error)
+        fallback.outcome = f"failed: {detail}"
+        failure = ReachPlanError(REACH_INFEASIBLE, _no_grasp_detail(candidates))
+        failure.candidates = candidates
+        raise failure from error
+    fallback.outcome = "planned"
+    plan.candidates = candidates if target_box is not None else []
+    return plan
+
+
+def _plan_decision(
+    model: PlanningModel,
+    q_now: np.ndarray,
+    decision: GraspDecision,
+    ordered_place: OrderedPlace,
+    grasp_config: GraspConfig,
+    reach_config: ReachConfig | None,
+) -> ReachPlan:
     p_WToolPlace = place_tool_position_W(
-        np.asarray(ordered_place.p_WToteBottom_m),
-        np.asarray(ordered_place.size_m),
-        grasp,
+        np.asarray(ordered_place.p_WToteBottom_m), np.asarray(ordered_place.size_m), decision,
         grasp_config,
     )
-    return plan_reach(model, q_now, grasp, p_WToolPlace, reach_config)
+    return plan_reach(model, q_now, decision, p_WToolPlace, reach_config)
+
+
+def _no_grasp_detail(candidates: list[GraspCandidate]) -> str:
+    """Why no candidate was planned: the fallback's failure, and the model's candidates'."""
+    fallback = candidates[-1]
+    parts = [fallback.outcome.removeprefix("failed: ")]
+    model_candidates = candidates[:-1]
+    if model_candidates:
+        tried = [c for c in model_candidates if c.outcome]
+        refused = [c for c in model_candidates if c.refused]
+        parts.append(f"{len(tried)} model grasp(s) failed the IK, {len(refused)} refused")
+        reasons = sorted({c.refused.split(" (")[0] for c in refused})
+        if reasons:
+            parts.append("refused: " + "; ".join(reasons))
+    return "; ".join(parts)
+
+
+def planned_candidate_name(plan: ReachPlan) -> str:
+    """The name of the grasp candidate the plan realizes (its arm alone for a segment-only
+    plan)."""
+    for candidate in plan.candidates:
+        if candidate.outcome == "planned":
+            return candidate.name
+    return f"{plan.arm} arm"
 
 
 def with_base_of(
@@ -163,6 +246,7 @@ __all__ = [
     "lift_waypoints",
     "missing_target_detail",
     "plan_pick",
+    "planned_candidate_name",
     "regrasp_waypoints",
     "retract_waypoints",
     "target_points_array",

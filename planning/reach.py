@@ -68,12 +68,14 @@ class ReachPlanError(RuntimeError):
     Attributes:
         reason: The failure reason the controller reports (``reach_infeasible``).
         detail: What failed (which posture, the solver's result, the target).
+        candidates: The grasp candidates tried before the plan failed (``GraspCandidate``s).
     """
 
     def __init__(self, reason: str, detail: str):
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
         self.detail = detail
+        self.candidates: list = []
 
 
 @dataclasses.dataclass
@@ -181,6 +183,8 @@ class ReachPlan:
         q_lift: Tool lifted inside the bin (same as the last approach posture).
         q_retract: Tool back outside the bin, lifted (the pre-grasp posture).
         q_place: Tool over the tote.
+        candidates: The grasp candidates considered (``GraspCandidate``s, with what happened to
+            each tried); empty when the grasp came from the segment alone.
     """
 
     arm: str
@@ -191,6 +195,7 @@ class ReachPlan:
     q_lift: np.ndarray
     q_retract: np.ndarray
     q_place: np.ndarray
+    candidates: list = dataclasses.field(default_factory=list)
 
 
 def _free_joints(arm: str, move_base: bool) -> list[str]:

@@ -281,6 +281,8 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "views_detail": measurer.views,
         "outcome": dataclasses.asdict(outcome),
         "controller_log": [[round(t, 3), entry] for t, entry in memory.log],
+        "grasp_candidates": memory.grasp_candidates,
+        "place_check": memory.place_check,
         "X_WShelf_estimate": None
         if memory.X_WShelf is None
         else {

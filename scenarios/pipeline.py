@@ -25,6 +25,7 @@ import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 
+from shelfpick.models.catalog import item_by_name
 from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.checkerboard_localization import rendered_image_intrinsics
 from shelfpick.perception.segmenter import DEFAULT_CHECKPOINT
@@ -42,6 +43,8 @@ from shelfpick.systems.perception_diagram import (
 from shelfpick.systems.picking_controller import PickingController, PickingControllerConfig
 from shelfpick.systems.sensor_faults import SensorFaults, add_sensor_faults
 from shelfpick.systems.station import Station, build_station
+from shelfpick.systems.target_model_fit import TargetModelFitSystem
+from shelfpick.systems.tote_check import ToteCheckSystem
 
 # How often the shelf localizer looks for the boards and holds its estimate (each look renders a
 # frame and searches it).
@@ -191,6 +194,26 @@ def add_pipeline(
         builder.Connect(perception.centroid_W, controller.GetInputPort("centroid_W"))
         builder.Connect(perception.target_points_W, controller.GetInputPort("target_points_W"))
         builder.Connect(perception.fusion_stats, controller.GetInputPort("fusion_stats"))
+        fit = builder.AddNamedSystem(
+            "target_model_fit", TargetModelFitSystem(item_by_name(scenario.target.item))
+        )
+        builder.Connect(perception.map, fit.GetInputPort("map"))
+        builder.Connect(
+            perception.localizer.GetOutputPort("target_bin_box_W"),
+            fit.GetInputPort("target_bin_box_W"),
+        )
+        for name in ("target_fit", "obstacle_points_W"):
+            builder.Connect(fit.GetOutputPort(name), controller.GetInputPort(name))
+        tote_check = builder.AddNamedSystem(
+            "tote_check",
+            ToteCheckSystem(camera_intrinsics_for(scenario), scenario.target_label,
+                            scenario.ordered_place),
+        )
+        for name, port in (("depth_image", perception.depth_image), ("X_WC", perception.X_WC),
+                           ("probabilities", perception.probabilities)):
+            builder.Connect(port, tote_check.GetInputPort(name))
+        builder.Connect(tote_check.GetOutputPort("pixels_in_tote"),
+                        controller.GetInputPort("pixels_in_tote"))
         builder.Connect(
             controller.GetOutputPort("humanoid_desired_state"), humanoid_desired_state
         )

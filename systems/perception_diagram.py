@@ -148,6 +148,8 @@ class PerceptionPorts:
     centroid_W: OutputPort
     target_mask: OutputPort
     fusion_stats: OutputPort
+    depth_image: OutputPort | None = None
+    X_WC: OutputPort | None = None
 
 
 def add_perception(
@@ -224,7 +226,10 @@ def add_perception(
     if meshcat is not None:
         visualizer = _add_visualizer(builder, meshcat, config, fusion, target_segment)
 
-    return _ports(localizer, segmenter, fusion, target_segment, timing, velocity, visualizer)
+    return dataclasses.replace(
+        _ports(localizer, segmenter, fusion, target_segment, timing, velocity, visualizer),
+        depth_image=depth, X_WC=X_WC,
+    )
 
 
 def _ports(localizer, segmenter, fusion, target_segment, timing, velocity, visualizer):

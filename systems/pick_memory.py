@@ -7,6 +7,7 @@
 import dataclasses
 import enum
 
+import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -43,13 +44,17 @@ class PlacePhase(enum.Enum):
 
     CARRY = 0  # the item on its way to the tote
     RELEASE = 1  # the fingers open over the tote
+    CHECK = 2  # the arm withdrawn, the head camera looks into the tote
 
 
 SHELF_NOT_FOUND = "shelf_not_found"
 TARGET_NOT_FOUND = "target_not_found"
 GRASP_FAILED = "grasp_failed"
 DROPPED = "dropped"
-FAILURE_REASONS = (SHELF_NOT_FOUND, TARGET_NOT_FOUND, REACH_INFEASIBLE, GRASP_FAILED, DROPPED)
+PLACE_FAILED = "place_failed"
+FAILURE_REASONS = (
+    SHELF_NOT_FOUND, TARGET_NOT_FOUND, REACH_INFEASIBLE, GRASP_FAILED, DROPPED, PLACE_FAILED,
+)
 
 
 
@@ -66,6 +71,9 @@ class PickMemory:
         failure_detail: What failed, in words.
         plan: The pick's plan (None before PLAN_REACH succeeds); ``arm`` its arm, ``grip_gap_m``
             the finger gap judged a grip, ``drop_retries_used`` the slips grasped again.
+        grasp_candidates: The grasp candidates considered, as ``GraspCandidate.record()``
+            dicts (with what happened to each tried), also when no plan was found.
+        place_check: What the head camera saw in the tote after the release (None before).
 
     The rest is the state machine's own: the commanded ``trajectory`` and ``gripper`` ramp, the
     view or place phase and when it (or the mode) began, the views and the current one.
@@ -89,6 +97,9 @@ class PickMemory:
     grip_gap_m: float = float("nan")
     drop_retries_used: int = 0
     first_drop_detail: str = ""
+    grasp_candidates: list[dict] = dataclasses.field(default_factory=list)
+    q_before_reach: np.ndarray | None = None
+    place_check: dict | None = None
     log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
 
     def __deepcopy__(self, memo):
@@ -98,6 +109,6 @@ class PickMemory:
 
 
 __all__ = [
-    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PickMemory", "PickMode", "PlacePhase",
-    "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
+    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PLACE_FAILED", "PickMemory", "PickMode",
+    "PlacePhase", "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
 ]

@@ -3,36 +3,30 @@
 Modes (a :class:`PickMode` in abstract state)::
 
     LOCALIZE_SHELF -> LOOK_AROUND -> PLAN_REACH -> APPROACH -> GRASP -> LIFT -> RETRACT -> PLACE
-    -> DONE, or FAILED with a reason (shelf_not_found, target_not_found, reach_infeasible,
-    grasp_failed, dropped)
+    -> DONE, or FAILED with a reason (``FAILURE_REASONS``)
 
-* LOCALIZE_SHELF: look at the shelf's checkerboard (views aimed with a prior shelf pose) until
-  the ShelfLocalizer's ``shelf_status`` says it has an estimate.
-* LOOK_AROUND: for each viewpoint (planned from the *estimated* shelf pose): move, settle,
-  capture (a :class:`ViewPhase`; ``capturing`` is 1 and ``view_index`` names the view; the map
-  fusion gates on the camera being still).
-* PLAN_REACH: the target's voxels (``target_points_W``, ``centroid_W``) -> grasp decision ->
-  reach IK on a planning model with the estimated shelf (``planning/pick_plan.py``).
-* APPROACH / GRASP / LIFT / RETRACT / PLACE (carry, then release: a :class:`PlacePhase`): joint
-  trajectories; the fingers close past the item's faces so the PD squeezes; grip is judged from
-  the robot's own finger joints only: fully closed after closing = nothing held
-  (``grasp_failed``), closing further while carrying = the item slipped out: while lifting or
-  retracting (back into its bin) open, go back to the grasp pose and grasp again
-  (``drop_retries`` times, once by default), then ``dropped``; on the way to the tote ``dropped``
-  at once.
+* LOCALIZE_SHELF: look at the shelf's checkerboard until ``shelf_status`` has an estimate.
+* LOOK_AROUND: per viewpoint (from the *estimated* shelf): move, settle, capture (a
+  :class:`ViewPhase`; the map fusion gates on the camera being still).
+* PLAN_REACH: the grasp candidates on the target's fitted model (``target_fit``, with the other
+  items' voxels ``obstacle_points_W``), else the segment (``target_points_W``, ``centroid_W``),
+  through the reach IK on a planning model with the estimated shelf (``planning/pick_plan.py``).
+* APPROACH / GRASP / LIFT / RETRACT / PLACE (carry, release, check: a :class:`PlacePhase`):
+  joint trajectories; the grip is judged from the finger joints: closed to nothing
+  (``grasp_failed``), stopped wider than the fitted item (``grasp_failed``), closing further
+  while carrying (grasp again ``drop_retries`` times, then ``dropped``). After the release the
+  arm withdraws and the head camera looks into the tote (``pixels_in_tote``): DONE only when
+  something lies there, else ``place_failed``.
 
-Inputs: ``humanoid_state`` ([q, v] of the humanoid), ``X_WShelf`` (RigidTransform) and
-``shelf_status`` (any object with a ``source`` attribute, e.g. ``ShelfLocalizerStatus``),
-``centroid_W`` (3-vector, NaN when unknown), ``target_points_W`` ((N, 3) array),
-``fusion_stats`` (any object; unread). It never reads true item poses.
+Inputs: ``humanoid_state``, ``X_WShelf``, ``shelf_status`` (with a ``source`` attribute),
+``centroid_W``, ``target_points_W``, ``fusion_stats`` (unread); optional ``target_fit`` (a
+``ModelFit``), ``obstacle_points_W`` and ``pixels_in_tote`` (2-vector). It never reads true item
+poses.
 
-Outputs: ``humanoid_desired_state`` ([q_d, v_d] in actuator order for the plant's PD),
-``gripper_command`` (the picking arm's per-finger opening target, m), ``mode`` (PickMode),
-``mode_index`` (its value as a 1-vector, for logging), ``failure_reason`` (str, "" unless
-FAILED), ``view_index`` (1-vector: the look-around view, -1 outside it), ``capturing``
-(1-vector: 1 while a view is being captured), ``clip_box`` (the target bin's ``BinBox`` in
-world from the latched shelf estimate, None before localization: the map fusion's clip box, so the
-localizer need not re-detect the board in views that do not see it).
+Outputs: ``humanoid_desired_state`` ([q_d, v_d] in actuator order), ``gripper_command`` (per-finger
+opening, m), ``mode``, ``mode_index``, ``failure_reason``, ``view_index`` (-1 outside the
+look-around), ``capturing``, ``clip_box`` (the target bin's ``BinBox`` from the latched shelf
+estimate: the map fusion's clip box).
 
 Persistent data (a :class:`PickMemory`) is abstract state changed only by a periodic unrestricted
 update, which dispatches to one handler per mode; the Calc methods are pure functions of the
@@ -50,6 +44,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from shelfpick.models.humanoid import (
     BASE_JOINTS,
+    HEAD_JOINTS,
     LEFT_FINGER_JOINTS,
     RIGHT_FINGER_JOINTS,
     actuated_position_indices,
@@ -58,11 +53,13 @@ from shelfpick.models.humanoid import (
 )
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
+from shelfpick.planning.grasp_candidates import TargetBox
 from shelfpick.planning.grip import (
     after_retries_detail,
     empty_grip_detail,
     finger_gap_m,
     slip_detail,
+    wide_grip_detail,
 )
 from shelfpick.planning.look_around import (
     LookAroundConfig,
@@ -76,10 +73,12 @@ from shelfpick.planning.pick_plan import (
     lift_waypoints,
     missing_target_detail,
     plan_pick,
+    planned_candidate_name,
     regrasp_waypoints,
     retract_waypoints,
     target_points_array,
 )
+from shelfpick.planning.place_check import check_posture, place_verdict
 from shelfpick.planning.reach import ReachPlanError
 from shelfpick.planning.trajectories import (
     GripperRamp,
@@ -92,6 +91,7 @@ from shelfpick.systems.pick_memory import (
     DROPPED,
     FAILURE_REASONS,
     GRASP_FAILED,
+    PLACE_FAILED,
     SHELF_NOT_FOUND,
     TARGET_NOT_FOUND,
     PickMemory,
@@ -149,6 +149,7 @@ class PickingController(LeafSystem):
         }
         self._actuated = actuated_position_indices(plant, self._humanoid)
         self._base_indices = tuple(self._index[name] for name in BASE_JOINTS)
+        self._head_indices = tuple(self._index[name] for name in HEAD_JOINTS)
         self._fingers = {
             arm: tuple(self._index[name] for name in joints) for arm, joints in _FINGERS.items()
         }
@@ -180,6 +181,14 @@ class PickingController(LeafSystem):
             "target_points_W", Value[object](np.zeros((0, 3)))
         )
         self._stats_port = self.DeclareAbstractInputPort("fusion_stats", Value[object](None))
+        # Optional: the target's fitted model and other items' voxels (TargetModelFitSystem);
+        # unconnected, the grasp comes from the segment alone.
+        self._fit_port = self.DeclareAbstractInputPort("target_fit", Value[object](None))
+        self._obstacles_port = self.DeclareAbstractInputPort(
+            "obstacle_points_W", Value[object](np.zeros((0, 3)))
+        )
+        # Optional: what the head camera sees in the tote (ToteCheckSystem), for the place check.
+        self._tote_port = self.DeclareVectorInputPort("pixels_in_tote", 2)
 
         num_actuated = len(self._plant.GetJointActuatorIndices(self._humanoid))
         self.DeclareVectorOutputPort(
@@ -364,26 +373,42 @@ class PickingController(LeafSystem):
             return
         # From where the look-around left the robot (its last view); the head stays put.
         q_now, _ = self._commanded_q(memory, t)
+        target_box, obstacles_W = self._target_box(context)
+        config = self._config
         try:
             with stage("ik_planning"):
                 plan = plan_pick(
                     points_W, centroid_W, memory.X_WShelf, self._target_bin,
-                    self._ordered_place, q_now, self._base_indices, self._config.grasp,
-                    self._config.reach,
+                    self._ordered_place, q_now, self._base_indices, config.grasp,
+                    config.reach, target_box, obstacles_W, config.grasp_candidates,
+                    config.max_ik_candidates,
                 )
         except ReachPlanError as error:
+            memory.grasp_candidates = [candidate.record() for candidate in error.candidates]
             self._fail(memory, t, error.reason, error.detail)
             return
+        memory.grasp_candidates = [candidate.record() for candidate in plan.candidates]
+        memory.q_before_reach = q_now
         memory.plan = plan
         memory.arm = plan.arm
         memory.gripper = GripperRamp.hold(plan.grasp.finger_open_m)
-        memory.log.append(
-            (t, f"plan: {plan.arm} arm, grasp at {plan.grasp.X_WToolGrasp.translation()}")
-        )
+        p_WGrasp = plan.grasp.X_WToolGrasp.translation()
+        memory.log.append((t, f"plan: {planned_candidate_name(plan)}, grasp at {p_WGrasp}"))
         self._set_mode(memory, t, PickMode.APPROACH)
         memory.trajectory = self._trajectory(
             t, approach_waypoints(plan, q_now, self._base_indices)
         )
+
+    def _target_box(self, context: Context) -> tuple[TargetBox | None, np.ndarray | None]:
+        """The fitted model as a box (None when the fit is missing or refused) and the other
+        items' voxels."""
+        if not self._fit_port.HasValue(context):
+            return None, None
+        fit = self._fit_port.Eval(context)
+        obstacles_W = np.asarray(self._obstacles_port.Eval(context), dtype=float)
+        if fit is None or not fit.ok:
+            return None, obstacles_W
+        return TargetBox(RigidTransform(fit.X_WModel), fit.size_m), obstacles_W
 
     def _handle_approach(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
         if t >= memory.trajectory.end_time():
@@ -398,7 +423,14 @@ class PickingController(LeafSystem):
             return
         gap = finger_gap_m(q, self._fingers[memory.arm])
         empty = empty_grip_detail(gap, config.empty_gap_m)
-        if empty and memory.drop_retries_used:
+        wide = ""
+        if memory.plan.candidates:  # the grasp's width comes from the fitted model
+            wide = wide_grip_detail(
+                gap, memory.plan.grasp.item_width_m, config.wide_grip_tolerance_m
+            )
+        if wide:
+            self._fail(memory, t, GRASP_FAILED, wide)
+        elif empty and memory.drop_retries_used:
             # The item slipped out and the retry found nothing where it was.
             self._fail(memory, t, DROPPED, self._after_retries(memory, empty))
         elif empty:
@@ -428,9 +460,25 @@ class PickingController(LeafSystem):
         )
 
     def _handle_place(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
+        config = self._config
         if memory.place_phase == PlacePhase.RELEASE:
-            if t >= memory.phase_start_s + self._config.release_s:
+            if t < memory.phase_start_s + config.release_s:
+                return
+            if config.place_check and self._tote_port.HasValue(context):
+                self._start_place_check(memory, t)
+            else:
                 self._set_mode(memory, t, PickMode.DONE)
+            return
+        if memory.place_phase == PlacePhase.CHECK:
+            if t >= memory.trajectory.end_time() + config.place_check_settle_s:
+                placed, detail, memory.place_check = place_verdict(
+                    self._tote_port.Eval(context), config.place_check_min_pixels
+                )
+                memory.log.append((t, f"place check: {memory.place_check}"))
+                if placed:
+                    self._set_mode(memory, t, PickMode.DONE)
+                else:
+                    self._fail(memory, t, PLACE_FAILED, detail)
             return
         if self._handled_slip(memory, t, q) or t < memory.trajectory.end_time():
             return
@@ -439,6 +487,17 @@ class PickingController(LeafSystem):
         memory.gripper = memory.gripper.toward(
             t, memory.plan.grasp.finger_open_m, self._config.release_s / 2
         )
+
+    def _start_place_check(self, memory: PickMemory, t: float) -> None:
+        """Withdraws the arm to where it was before the reach and aims the head into the tote."""
+        memory.place_phase = PlacePhase.CHECK
+        memory.log.append((t, "place check: looking into the tote"))
+        q_now, _ = self._commanded_q(memory, t)
+        q_check = check_posture(
+            self._plant, self._humanoid, memory.q_before_reach, q_now, self._base_indices,
+            self._head_indices, self._ordered_place,
+        )
+        memory.trajectory = self._trajectory(t, [q_now, q_check])
 
     def _handle_finished(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
         pass  # DONE and FAILED hold the last command

@@ -1,0 +1,83 @@
+"""The place check as plain functions: where the robot looks after the release, and the verdict
+on what the head camera saw in the tote (:mod:`shelfpick.perception.tote_check` counts it)."""
+
+from collections.abc import Sequence
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+
+from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.planning.look_around import head_angles_toward
+
+
+def tote_center_W(ordered_place: OrderedPlace) -> np.ndarray:
+    """The middle of the tote's inside, where the head camera aims."""
+    bottom = np.asarray(ordered_place.p_WToteBottom_m, dtype=float)
+    return bottom + np.array([0.0, 0.0, ordered_place.size_m[2] / 2])
+
+
+def check_posture(
+    plant: MultibodyPlant,
+    humanoid: ModelInstanceIndex,
+    q_arms_from: np.ndarray,
+    q_now: np.ndarray,
+    base_indices: Sequence[int],
+    head_indices: Sequence[int],
+    ordered_place: OrderedPlace,
+    standoff_m: float = 0.75,
+) -> np.ndarray:
+    """The posture that looks into the tote: the arms (and squat, waist) of ``q_arms_from`` (the
+    robot's posture before it reached: arms out of the camera's way), the base stepped back to
+    ``standoff_m`` from the tote's middle and facing it (from nearer, the camera looks down so
+    steeply that the robot's own shoulders hide the tote), the head aimed at the tote's middle.
+
+    Args:
+        plant: A plant holding the humanoid (its model only).
+        humanoid: The humanoid's instance.
+        q_arms_from: The posture whose arms the check takes.
+        q_now: The posture now (where the base stands).
+        base_indices: Positions of the base joints (x, y, yaw) in the humanoid's positions.
+        head_indices: Positions of the head's pan and tilt joints.
+        ordered_place: The tote.
+        standoff_m: The base's horizontal distance from the tote's middle.
+    """
+    q = np.array(q_arms_from, dtype=float)
+    p_WTote = tote_center_W(ordered_place)
+    x, y = (q_now[index] for index in base_indices[:2])
+    away = np.array([x, y]) - p_WTote[:2]
+    distance = float(np.linalg.norm(away))
+    away = away / distance if distance > 1e-6 else np.array([1.0, 0.0])
+    base_xy = p_WTote[:2] + standoff_m * away
+    q[base_indices[0]], q[base_indices[1]] = base_xy
+    q[base_indices[2]] = _nearest_angle(float(np.arctan2(-away[1], -away[0])),
+                                        float(q_now[base_indices[2]]))
+    pan, tilt = head_angles_toward(plant, humanoid, q, p_WTote)
+    q[head_indices[0]], q[head_indices[1]] = pan, tilt
+    return q
+
+
+def _nearest_angle(angle: float, reference: float) -> float:
+    """``angle`` plus the multiple of 2 pi nearest ``reference`` (the base turns the short way)."""
+    return angle + 2 * np.pi * round((reference - angle) / (2 * np.pi))
+
+
+def place_verdict(pixels_in_tote: Sequence[float], min_pixels: int) -> tuple[bool, str, dict]:
+    """Whether the tote holds something, why not, and the record for ``result.json``.
+
+    Args:
+        pixels_in_tote: (object pixels, target pixels) as the tote check counted them.
+        min_pixels: Object pixels that mean something lies in the tote.
+    """
+    object_pixels, target_pixels = (int(round(value)) for value in pixels_in_tote)
+    record = {
+        "object_pixels": object_pixels,
+        "target_pixels": target_pixels,
+        "min_pixels": int(min_pixels),
+    }
+    if object_pixels >= min_pixels:
+        return True, "", record
+    return False, (
+        f"the head camera sees {object_pixels} pixels of anything inside the tote "
+        f"({target_pixels} of them the target; {min_pixels} needed): the item is not there"
+    ), record

@@ -1,0 +1,170 @@
+"""Tests of the grasp candidates on a fitted model: finger placement by the walls, front and top
+pinches, a neighbour blocking a candidate, rotated items, and the plan trying them in order."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+
+from shelfpick.models.humanoid import FINGER_PAD_THICKNESS_M, GRIPPER_OPEN_M
+from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.planning.grasp import GraspConfig
+from shelfpick.planning.grasp_candidates import (
+    FRONT,
+    TOP,
+    GraspCandidatesConfig,
+    TargetBox,
+    box_from_points,
+    finger_placement,
+    grasp_candidates,
+    horizontal_axes_Bin,
+    max_inner_distance_m,
+)
+
+X_WShelf = RigidTransform()
+BIN = "bin_K"
+X_WBase = RigidTransform(RollPitchYaw(0, 0, np.pi), [1.15, 0.0, 0.0])
+
+
+def bin_frame():
+    box = bin_inner_box_W(BIN, X_WShelf)
+    return box.X_ShelfBin, box.half_size_m
+
+
+def item_on_floor(p_xy_Bin, size_m, yaw_rad=0.0) -> TargetBox:
+    """A box lying on the bin's floor at bin-frame (x, y), turned by ``yaw_rad``."""
+    X_WBin, half = bin_frame()
+    p_Bin = np.array([p_xy_Bin[0], p_xy_Bin[1], -half[2] + size_m[2] / 2])
+    X_BinItem = RigidTransform(RotationMatrix.MakeZRotation(yaw_rad), p_Bin)
+    return TargetBox(X_WItem=X_WBin @ X_BinItem, size_m=np.asarray(size_m, dtype=float))
+
+
+def usable(candidates):
+    return [c for c in candidates if not c.refused]
+
+
+def test_finger_placement_takes_the_margin_from_the_wall_side():
+    config, grasp = GraspCandidatesConfig(), GraspConfig()
+    free = finger_placement(0.03, (np.inf, np.inf), grasp, config)
+    assert free == pytest.approx((0.03 + grasp.finger_gap_margin_m, 0.0))
+    # 8 mm of room on the + side: that finger gets 8 mm, the tool shifts toward -.
+    opening, shift = finger_placement(0.03, (0.038, np.inf), grasp, config)
+    assert opening == pytest.approx((0.038 + 0.05) / 2)
+    assert shift == pytest.approx((0.038 - 0.05) / 2)
+    assert shift < 0
+    flush = finger_placement(0.03, (0.031, np.inf), grasp, config)
+    assert isinstance(flush, str) and "no room for a finger" in flush and "+ side" in flush
+    too_wide = finger_placement(0.105, (np.inf, np.inf), grasp, config)
+    assert isinstance(too_wide, str) and "0.210 m wide" in too_wide
+
+
+def test_max_inner_distance_counts_the_pad_thickness_and_its_extent():
+    walls = [(np.array([0.0, 1.0]), 0.10)]
+    straight = max_inner_distance_m(np.zeros(2), np.array([0.0, 1.0]), np.array([1.0, 0.0]),
+                                    0.04, walls)
+    assert straight == pytest.approx(0.10 - FINGER_PAD_THICKNESS_M)
+    # A finger turned 30 deg reaches the wall with its corner first.
+    c = np.array([np.sin(np.pi / 6), np.cos(np.pi / 6)])
+    p = np.array([c[1], -c[0]])
+    turned = max_inner_distance_m(np.zeros(2), c, p, 0.04, walls)
+    assert turned == pytest.approx((0.10 - 0.04 * abs(p[1])) / c[1] - FINGER_PAD_THICKNESS_M)
+    away = max_inner_distance_m(np.zeros(2), np.array([0.0, -1.0]), p, 0.04, walls)
+    assert away == np.inf
+
+
+def test_an_item_in_the_middle_gets_a_front_pinch_across_the_width_first():
+    box = item_on_floor((0.05, 0.0), (0.12, 0.06, 0.05))
+    candidates = grasp_candidates(box, X_WShelf, BIN, X_WBase)
+    best = candidates[0]
+    assert best.kind == FRONT and not best.refused
+    assert "the bin's width" in best.name
+    assert best.decision.item_width_m == pytest.approx(0.06)
+    assert best.decision.finger_open_m == pytest.approx(0.03 + GraspConfig().finger_gap_margin_m)
+    assert best.arm == best.decision.arm
+    # Both arms are offered; the far one scores less.
+    arms = {c.arm for c in candidates}
+    assert arms == {"left", "right"}
+    record = best.record()
+    assert record["kind"] == FRONT and record["item_width_m"] == pytest.approx(0.06)
+
+
+def test_an_item_flush_against_a_side_wall_is_pinched_from_above_across_the_depth():
+    _, half = bin_frame()
+    width = 0.06
+    # 10 mm from the wall: a finger needs 12 mm plus margins; the wrist above fits.
+    box = item_on_floor((0.0, half[1] - width / 2 - 0.010), (0.10, width, 0.04))
+    candidates = grasp_candidates(box, X_WShelf, BIN, X_WBase)
+    fronts = [c for c in candidates if c.kind == FRONT]
+    assert fronts and all("no room for a finger" in c.refused for c in fronts)
+    assert "(10 mm, a finger needs 20 mm)" in fronts[0].refused
+    best = usable(candidates)[0]
+    assert best.kind == TOP and "the bin's depth" in best.name
+    assert best.decision.item_width_m == pytest.approx(0.10)
+    # The fingers point down.
+    z_W = best.decision.X_WToolGrasp.rotation().matrix()[:, 2]
+    assert z_W[2] == pytest.approx(-1.0)
+
+
+def test_a_candidate_blocked_by_a_neighbour_loses():
+    X_WBin, _ = bin_frame()
+    box = item_on_floor((0.05, 0.0), (0.12, 0.06, 0.05))
+    clear = grasp_candidates(box, X_WShelf, BIN, X_WBase)[0]
+    assert clear.kind == FRONT
+    # A neighbour's voxels exactly where the + finger of that pinch closes.
+    tool_Bin = X_WBin.inverse() @ clear.decision.X_WToolGrasp.translation()
+    finger_y = tool_Bin[1] + clear.decision.finger_open_m + FINGER_PAD_THICKNESS_M / 2
+    grid = np.stack(np.meshgrid(
+        [tool_Bin[0] - 0.01, tool_Bin[0], tool_Bin[0] + 0.01], [finger_y],
+        [tool_Bin[2] - 0.005, tool_Bin[2] + 0.005], indexing="ij"), -1).reshape(-1, 3)
+    obstacles_W = X_WBin.multiply(grid.T).T
+    blocked = grasp_candidates(box, X_WShelf, BIN, X_WBase, obstacle_points_W=obstacles_W)
+    same = [c for c in blocked if c.name == clear.name][0]
+    assert same.blocked_voxels >= 4
+    assert "voxels of another item inside the fingers" in same.refused
+    assert same.score < clear.score
+    assert blocked[0].name != clear.name
+
+
+def test_a_rotated_item_is_pinched_across_its_own_axis():
+    yaw = np.deg2rad(25.0)
+    box = item_on_floor((0.05, 0.0), (0.17, 0.05, 0.04), yaw_rad=yaw)
+    X_WBin, _ = bin_frame()
+    axes = horizontal_axes_Bin(box, X_WBin)
+    assert len(axes) == 4  # the bin's width and depth, and the item's two horizontal axes
+    candidates = usable(grasp_candidates(box, X_WShelf, BIN, X_WBase))
+    best = candidates[0]
+    assert best.kind == FRONT and "item's axis" in best.name
+    assert best.decision.item_width_m == pytest.approx(0.05, abs=1e-9)
+    # Across the bin's width the same item spans much more.
+    across_width = [c for c in candidates if "the bin's width" in c.name and c.kind == FRONT][0]
+    assert across_width.decision.item_width_m > 0.1
+    assert across_width.score < best.score
+
+
+def test_an_item_wider_than_the_gripper_in_every_direction_is_refused():
+    box = item_on_floor((0.0, 0.0), (0.26, 0.23, 0.05))
+    candidates = grasp_candidates(box, X_WShelf, BIN, X_WBase)
+    assert not usable(candidates)
+    assert any(f"{2 * GRIPPER_OPEN_M:.3f} m" in c.refused for c in candidates)
+
+
+def test_a_tall_item_leaves_no_room_for_a_top_pinch():
+    box = item_on_floor((0.05, 0.0), (0.06, 0.06, 0.2))
+    tops = [c for c in grasp_candidates(box, X_WShelf, BIN, X_WBase) if c.kind == TOP]
+    assert tops and all("no room above the item" in c.refused for c in tops)
+
+
+def test_box_from_points_is_the_bounding_box_in_bin_axes():
+    X_WBin, _ = bin_frame()
+    points_Bin = np.array([[0.0, 0.0, -0.1], [0.1, 0.04, -0.05]])
+    box = box_from_points(X_WBin.multiply(points_Bin.T).T, X_WBin)
+    np.testing.assert_allclose(box.size_m, [0.1, 0.04, 0.05], atol=1e-12)
+    np.testing.assert_allclose(X_WBin.inverse() @ box.X_WItem.translation(), [0.05, 0.02, -0.075],
+                               atol=1e-12)
+    assert box.source == "segment"
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="max_front_yaw_deg must be <= 60"):
+        GraspCandidatesConfig(max_front_yaw_deg=80.0).validate()
+    with pytest.raises(ValueError, match=r"GraspCandidatesConfig.wall_clearance_m must be >= 0"):
+        GraspCandidatesConfig(wall_clearance_m=-1.0).validate()

@@ -1,0 +1,108 @@
+"""The place check: the tote's inner box, pixels counted in it, the verdict, the System alone."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.systems.sensors import ImageDepth32F
+
+from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.perception.camera_model import CameraIntrinsics, SceneBox, look_at, render_boxes
+from shelfpick.perception.tote_check import ToteBox, pixels_in_tote
+from shelfpick.planning.place_check import place_verdict, tote_center_W
+from shelfpick.systems.tote_check import ToteCheckSystem
+
+INTRINSICS = CameraIntrinsics(width=80, height=60, fx=70.0, fy=70.0, cx=39.5, cy=29.5)
+PLACE = OrderedPlace(p_WToteBottom_m=[1.0, -0.6, 0.7], size_m=[0.3, 0.4, 0.12],
+                     wall_thickness_m=0.01)
+TARGET, OTHER, NUM_LABELS = 2, 3, 5
+# Looking down into the tote at an angle, as the head does: the walls' inner faces are seen.
+X_WC = look_at([1.5, -0.6, 1.3], [1.0, -0.6, 0.75])
+
+
+def pose(p):
+    X = np.eye(4)
+    X[:3, 3] = p
+    return X
+
+
+def tote_boxes():
+    """The tote's bottom and walls (background)."""
+    bottom = SceneBox(pose([1.0, -0.6, 0.705]), (0.3, 0.4, 0.01), 0)
+    walls = [
+        SceneBox(pose([1.0 + sx * 0.145, -0.6, 0.76]), (0.01, 0.4, 0.12), 0) for sx in (-1, 1)
+    ] + [
+        SceneBox(pose([1.0, -0.6 + sy * 0.195, 0.76]), (0.3, 0.01, 0.12), 0) for sy in (-1, 1)
+    ]
+    return [bottom, *walls]
+
+
+def render(*boxes):
+    return render_boxes([*tote_boxes(), *boxes], INTRINSICS, X_WC, num_labels=NUM_LABELS)
+
+
+def test_the_inner_box_is_the_tote_less_its_walls():
+    box = ToteBox.from_tote(PLACE.p_WToteBottom_m, PLACE.size_m, PLACE.wall_thickness_m)
+    np.testing.assert_allclose(box.size_m, [0.28, 0.38, 0.11])
+    np.testing.assert_allclose(box.center_W, [1.0, -0.6, 0.7 + 0.01 + 0.055])
+    np.testing.assert_allclose(tote_center_W(PLACE), [1.0, -0.6, 0.76])
+
+
+def test_an_empty_tote_shows_only_its_floor_and_an_item_in_it_counts():
+    box = ToteBox.from_tote(PLACE.p_WToteBottom_m, PLACE.size_m, PLACE.wall_thickness_m)
+    empty = render()
+    view = pixels_in_tote(empty.depth, empty.probabilities, INTRINSICS, X_WC, TARGET, box)
+    assert view.object_pixels == 0 and view.target_pixels == 0
+    item = SceneBox(pose([1.02, -0.58, 0.74]), (0.1, 0.06, 0.05), TARGET)
+    frame = render(item)
+    view = pixels_in_tote(frame.depth, frame.probabilities, INTRINSICS, X_WC, TARGET, box)
+    item_pixels = int(np.count_nonzero(frame.label_image == TARGET))
+    assert item_pixels > 50
+    assert view.object_pixels == item_pixels and view.target_pixels == item_pixels
+    # Another item in the tote is something there, but not the target.
+    other = render(SceneBox(pose([1.02, -0.58, 0.74]), (0.1, 0.06, 0.05), OTHER))
+    view = pixels_in_tote(other.depth, other.probabilities, INTRINSICS, X_WC, TARGET, box)
+    assert view.object_pixels == item_pixels and view.target_pixels == 0
+
+
+def test_an_item_beside_the_tote_does_not_count():
+    box = ToteBox.from_tote(PLACE.p_WToteBottom_m, PLACE.size_m, PLACE.wall_thickness_m)
+    beside = render(SceneBox(pose([1.0, -0.85, 0.74]), (0.1, 0.06, 0.05), TARGET))
+    assert np.count_nonzero(beside.label_image == TARGET) > 0
+    view = pixels_in_tote(beside.depth, beside.probabilities, INTRINSICS, X_WC, TARGET, box)
+    assert view.object_pixels == 0 and view.target_pixels == 0
+
+
+def test_bad_input_names_the_bad_value():
+    box = ToteBox.from_tote(PLACE.p_WToteBottom_m, PLACE.size_m, PLACE.wall_thickness_m)
+    frame = render()
+    with pytest.raises(ValueError, match="target_label must be in"):
+        pixels_in_tote(frame.depth, frame.probabilities, INTRINSICS, X_WC, 9, box)
+    with pytest.raises(ValueError, match="probability image size"):
+        pixels_in_tote(frame.depth, frame.probabilities[:10], INTRINSICS, X_WC, TARGET, box)
+
+
+def test_the_verdict_needs_enough_pixels_and_says_what_it_saw():
+    placed, detail, record = place_verdict([120.0, 100.0], 40)
+    assert placed and detail == ""
+    assert record == {"object_pixels": 120, "target_pixels": 100, "min_pixels": 40}
+    placed, detail, record = place_verdict([3.0, 0.0], 40)
+    assert not placed
+    assert "sees 3 pixels" in detail and "40 needed" in detail
+
+
+def test_the_system_counts_its_inputs_frame():
+    dut = ToteCheckSystem(INTRINSICS, TARGET, PLACE)
+    context = dut.CreateDefaultContext()
+    item = SceneBox(pose([1.02, -0.58, 0.74]), (0.1, 0.06, 0.05), TARGET)
+    frame = render(item)
+    depth = ImageDepth32F(INTRINSICS.width, INTRINSICS.height)
+    depth.mutable_data[:, :, 0] = frame.depth
+    dut.GetInputPort("depth_image").FixValue(context, depth)
+    dut.GetInputPort("probabilities").FixValue(context, frame.probabilities)
+    dut.GetInputPort("X_WC").FixValue(context, RigidTransform(X_WC))
+    counts = dut.GetOutputPort("pixels_in_tote").Eval(context)
+    item_pixels = np.count_nonzero(frame.label_image == TARGET)
+    np.testing.assert_array_equal(counts, [item_pixels, item_pixels])
+    # Before the segmenter's first frame: nothing seen.
+    dut.GetInputPort("probabilities").FixValue(context, np.zeros((0, 0, NUM_LABELS), np.float32))
+    np.testing.assert_array_equal(dut.GetOutputPort("pixels_in_tote").Eval(context), [0, 0])
