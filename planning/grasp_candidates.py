@@ -100,7 +100,7 @@ class GraspCandidatesConfig:
         ceiling_clearance_m: Room kept between the forearm and the bin's ceiling.
     """
 
-    max_front_yaw_deg: float = 35.0
+    max_front_yaw_deg: float = 50.0
     min_finger_margin_m: float = 0.004
     wall_clearance_m: float = 0.004
     top_pinch_score: float = 0.6
@@ -139,6 +139,7 @@ class GraspCandidate:
         refused: Why the candidate is refused before IK ("" when it is not).
         blocked_voxels: Other items' voxels inside the fingers' swept boxes.
         outcome: What happened when it was tried (filled by the planner and the controller).
+        from_model: Laid out on the fitted model (False: the segment's fallback grasp).
     """
 
     name: str
@@ -149,6 +150,7 @@ class GraspCandidate:
     refused: str = ""
     blocked_voxels: int = 0
     outcome: str = ""
+    from_model: bool = True
 
     def record(self) -> dict:
         """A JSON-able summary for ``result.json``."""

@@ -43,6 +43,8 @@ class PickingControllerConfig:
             (from its fitted model) by more than this means the fingers stopped on something
             else (a neighbour, the item's edge), and the grasp failed.
         max_ik_candidates: How many grasp candidates the reach IK tries at most.
+        max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
+            backs out and the next candidate is planned.
         place_check: After the release, withdraw the arm and look into the tote with the head
             camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
             DONE only when the tote holds something, else it fails as ``place_failed``.
@@ -71,6 +73,7 @@ class PickingControllerConfig:
     update_period_s: float = 0.01
     wide_grip_tolerance_m: float = 0.025
     max_ik_candidates: int = 4
+    max_grasp_attempts: int = 2
     place_check: bool = True
     place_check_settle_s: float = 1.0
     place_check_min_pixels: int = 40
@@ -101,11 +104,10 @@ class PickingControllerConfig:
             raise ValueError(
                 f"{prefix}.drop_retries must be an integer >= 0, got {self.drop_retries!r}"
             )
-        if int(self.max_ik_candidates) != self.max_ik_candidates or self.max_ik_candidates < 1:
-            raise ValueError(
-                f"{prefix}.max_ik_candidates must be an integer >= 1, got "
-                f"{self.max_ik_candidates!r}"
-            )
+        for name in ("max_ik_candidates", "max_grasp_attempts"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"{prefix}.{name} must be an integer >= 1, got {value!r}")
         if self.speed_fraction > 1:
             raise ValueError(f"{prefix}.speed_fraction must be <= 1, got {self.speed_fraction!r}")
         self.localization_views.validate(f"{prefix}.localization_views")

@@ -10,7 +10,7 @@ Postures are the humanoid's positions in instance order; ``base_indices`` are th
 planar base joints (``BASE_JOINTS``: x, y, yaw) in that order.
 """
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -80,6 +80,7 @@ def plan_pick(
     obstacle_points_W: np.ndarray | None = None,
     candidates_config: GraspCandidatesConfig | None = None,
     max_ik_candidates: int = 4,
+    excluded: Collection[str] = (),
 ) -> ReachPlan:
     """Decides the grasp and plans the reach, the lift, the retract and the place.
 
@@ -103,6 +104,7 @@ def plan_pick(
         obstacle_points_W: (K, 3) other items' occupied voxels (the candidates' clearance).
         candidates_config: The candidates' numbers.
         max_ik_candidates: How many candidates the reach IK tries at most.
+        excluded: Names of candidates not to try again (their grasp failed).
 
     Raises:
         ReachPlanError: ``reach_infeasible`` when no grasp fits the item or no posture has an
@@ -120,6 +122,9 @@ def plan_pick(
         )
         tried = 0
         for candidate in candidates:
+            if candidate.name in excluded:
+                candidate.outcome = "not tried again: its grasp failed"
+                continue
             if candidate.refused or tried >= max_ik_candidates:
                 continue
             tried += 1
@@ -134,9 +139,14 @@ def plan_pick(
             return plan
     fallback = GraspCandidate(
         name="front pinch on the segment's voxels (fallback)", kind="front", arm="", score=0.0,
-        decision=None,
+        decision=None, from_model=False,
     )
     candidates.append(fallback)
+    if fallback.name in excluded:
+        fallback.outcome = "not tried again: its grasp failed"
+        failure = ReachPlanError(REACH_INFEASIBLE, _no_grasp_detail(candidates))
+        failure.candidates = candidates
+        raise failure
     try:
         decision = decide_grasp(
             target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
@@ -184,13 +194,19 @@ def _no_grasp_detail(candidates: list[GraspCandidate]) -> str:
     return "; ".join(parts)
 
 
+def planned_candidate(plan: ReachPlan) -> GraspCandidate | None:
+    """The grasp candidate the plan realizes (None for a plan made without candidates)."""
+    for candidate in plan.candidates:
+        if candidate.outcome == "planned":
+            return candidate
+    return None
+
+
 def planned_candidate_name(plan: ReachPlan) -> str:
     """The name of the grasp candidate the plan realizes (its arm alone for a segment-only
     plan)."""
-    for candidate in plan.candidates:
-        if candidate.outcome == "planned":
-            return candidate.name
-    return f"{plan.arm} arm"
+    candidate = planned_candidate(plan)
+    return candidate.name if candidate is not None else f"{plan.arm} arm"
 
 
 def with_base_of(
@@ -246,6 +262,7 @@ __all__ = [
     "lift_waypoints",
     "missing_target_detail",
     "plan_pick",
+    "planned_candidate",
     "planned_candidate_name",
     "regrasp_waypoints",
     "retract_waypoints",

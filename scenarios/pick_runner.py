@@ -283,6 +283,7 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "controller_log": [[round(t, 3), entry] for t, entry in memory.log],
         "grasp_candidates": memory.grasp_candidates,
         "place_check": memory.place_check,
+        "grasp_attempts": memory.grasp_attempts,
         "X_WShelf_estimate": None
         if memory.X_WShelf is None
         else {

@@ -74,6 +74,8 @@ class PickMemory:
         grasp_candidates: The grasp candidates considered, as ``GraspCandidate.record()``
             dicts (with what happened to each tried), also when no plan was found.
         place_check: What the head camera saw in the tote after the release (None before).
+        grasp_attempts: Each grasp closed on the target: the candidate and what the fingers
+            felt (``held``, or why the grasp failed).
 
     The rest is the state machine's own: the commanded ``trajectory`` and ``gripper`` ramp, the
     view or place phase and when it (or the mode) began, the views and the current one.
@@ -100,6 +102,9 @@ class PickMemory:
     grasp_candidates: list[dict] = dataclasses.field(default_factory=list)
     q_before_reach: np.ndarray | None = None
     place_check: dict | None = None
+    grasp_attempts: list[dict] = dataclasses.field(default_factory=list)
+    replan_after_s: float = float("-inf")
+    carry_slip_detail: str = ""
     log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
 
     def __deepcopy__(self, memo):

@@ -54,13 +54,6 @@ from shelfpick.models.humanoid import (
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.planning.grasp_candidates import TargetBox
-from shelfpick.planning.grip import (
-    after_retries_detail,
-    empty_grip_detail,
-    finger_gap_m,
-    slip_detail,
-    wide_grip_detail,
-)
 from shelfpick.planning.look_around import (
     LookAroundConfig,
     localization_viewpoints,
@@ -69,16 +62,11 @@ from shelfpick.planning.look_around import (
 from shelfpick.planning.pick_config import PickingControllerConfig
 from shelfpick.planning.pick_plan import (
     approach_waypoints,
-    carry_waypoints,
-    lift_waypoints,
     missing_target_detail,
     plan_pick,
     planned_candidate_name,
-    regrasp_waypoints,
-    retract_waypoints,
     target_points_array,
 )
-from shelfpick.planning.place_check import check_posture, place_verdict
 from shelfpick.planning.reach import ReachPlanError
 from shelfpick.planning.trajectories import (
     GripperRamp,
@@ -87,6 +75,7 @@ from shelfpick.planning.trajectories import (
     velocity_limits_of,
 )
 from shelfpick.stage_timer import stage
+from shelfpick.systems.pick_hold_handlers import HoldAndPlaceHandlers
 from shelfpick.systems.pick_memory import (
     DROPPED,
     FAILURE_REASONS,
@@ -103,7 +92,7 @@ from shelfpick.systems.pick_memory import (
 _FINGERS = {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}
 
 
-class PickingController(LeafSystem):
+class PickingController(HoldAndPlaceHandlers, LeafSystem):
     """The pick's state machine (see the module docstring).
 
     Args:
@@ -365,6 +354,8 @@ class PickingController(LeafSystem):
         # decision whose result (the plan, and the approach trajectory) becomes state, as Drake's
         # examples plan in an event and then play the plan back. The outputs only evaluate the
         # stored trajectory, so the Calc methods stay cheap and pure functions of the context.
+        if t < memory.replan_after_s:
+            return  # backing out of a failed grasp
         centroid_W = np.asarray(self._centroid_port.Eval(context), dtype=float)
         points_W = target_points_array(self._points_port.Eval(context))
         missing = missing_target_detail(points_W, centroid_W)
@@ -382,13 +373,15 @@ class PickingController(LeafSystem):
                     self._ordered_place, q_now, self._base_indices, config.grasp,
                     config.reach, target_box, obstacles_W, config.grasp_candidates,
                     config.max_ik_candidates,
+                    excluded={attempt["candidate"] for attempt in memory.grasp_attempts},
                 )
         except ReachPlanError as error:
             memory.grasp_candidates = [candidate.record() for candidate in error.candidates]
             self._fail(memory, t, error.reason, error.detail)
             return
         memory.grasp_candidates = [candidate.record() for candidate in plan.candidates]
-        memory.q_before_reach = q_now
+        if memory.q_before_reach is None:
+            memory.q_before_reach = q_now
         memory.plan = plan
         memory.arm = plan.arm
         memory.gripper = GripperRamp.hold(plan.grasp.finger_open_m)
@@ -417,134 +410,8 @@ class PickingController(LeafSystem):
                 t, memory.plan.grasp.finger_closed_m, self._config.close_s
             )
 
-    def _handle_grasp(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
-        config = self._config
-        if t < memory.phase_start_s + config.close_s + config.grip_check_s:
-            return
-        gap = finger_gap_m(q, self._fingers[memory.arm])
-        empty = empty_grip_detail(gap, config.empty_gap_m)
-        wide = ""
-        if memory.plan.candidates:  # the grasp's width comes from the fitted model
-            wide = wide_grip_detail(
-                gap, memory.plan.grasp.item_width_m, config.wide_grip_tolerance_m
-            )
-        if wide:
-            self._fail(memory, t, GRASP_FAILED, wide)
-        elif empty and memory.drop_retries_used:
-            # The item slipped out and the retry found nothing where it was.
-            self._fail(memory, t, DROPPED, self._after_retries(memory, empty))
-        elif empty:
-            self._fail(memory, t, GRASP_FAILED, empty)
-        else:
-            memory.grip_gap_m = gap
-            memory.log.append((t, f"grip gap {gap:.4f} m"))
-            self._set_mode(memory, t, PickMode.LIFT)
-            q_now, _ = self._commanded_q(memory, t)
-            memory.trajectory = self._trajectory(t, lift_waypoints(memory.plan, q_now))
-
-    def _handle_lift(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
-        if self._handled_slip(memory, t, q) or t < memory.trajectory.end_time():
-            return
-        q_now, _ = self._commanded_q(memory, t)
-        self._set_mode(memory, t, PickMode.RETRACT)
-        memory.trajectory = self._trajectory(t, retract_waypoints(memory.plan, q_now))
-
-    def _handle_retract(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
-        if self._handled_slip(memory, t, q) or t < memory.trajectory.end_time():
-            return
-        q_now, _ = self._commanded_q(memory, t)
-        self._set_mode(memory, t, PickMode.PLACE)
-        memory.place_phase = PlacePhase.CARRY
-        memory.trajectory = self._trajectory(
-            t, carry_waypoints(memory.plan, q_now, self._base_indices)
-        )
-
-    def _handle_place(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
-        config = self._config
-        if memory.place_phase == PlacePhase.RELEASE:
-            if t < memory.phase_start_s + config.release_s:
-                return
-            if config.place_check and self._tote_port.HasValue(context):
-                self._start_place_check(memory, t)
-            else:
-                self._set_mode(memory, t, PickMode.DONE)
-            return
-        if memory.place_phase == PlacePhase.CHECK:
-            if t >= memory.trajectory.end_time() + config.place_check_settle_s:
-                placed, detail, memory.place_check = place_verdict(
-                    self._tote_port.Eval(context), config.place_check_min_pixels
-                )
-                memory.log.append((t, f"place check: {memory.place_check}"))
-                if placed:
-                    self._set_mode(memory, t, PickMode.DONE)
-                else:
-                    self._fail(memory, t, PLACE_FAILED, detail)
-            return
-        if self._handled_slip(memory, t, q) or t < memory.trajectory.end_time():
-            return
-        memory.place_phase = PlacePhase.RELEASE
-        memory.phase_start_s = t
-        memory.gripper = memory.gripper.toward(
-            t, memory.plan.grasp.finger_open_m, self._config.release_s / 2
-        )
-
-    def _start_place_check(self, memory: PickMemory, t: float) -> None:
-        """Withdraws the arm to where it was before the reach and aims the head into the tote."""
-        memory.place_phase = PlacePhase.CHECK
-        memory.log.append((t, "place check: looking into the tote"))
-        q_now, _ = self._commanded_q(memory, t)
-        q_check = check_posture(
-            self._plant, self._humanoid, memory.q_before_reach, q_now, self._base_indices,
-            self._head_indices, self._ordered_place,
-        )
-        memory.trajectory = self._trajectory(t, [q_now, q_check])
-
     def _handle_finished(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
         pass  # DONE and FAILED hold the last command
-
-    # ---- slips -------------------------------------------------------------------------------
-
-    @staticmethod
-    def _after_retries(memory: PickMemory, detail: str) -> str:
-        return after_retries_detail(memory.first_drop_detail, memory.drop_retries_used, detail)
-
-    def _handled_slip(self, memory: PickMemory, t: float, q: np.ndarray) -> bool:
-        """While carrying (LIFT, RETRACT, PLACE's carry): when the item slipped out, grasp again
-        (back in its bin) or fail as ``dropped`` (on the way to the tote, or out of retries).
-        Returns True when it slipped."""
-        config = self._config
-        gap = finger_gap_m(q, self._fingers[memory.arm])
-        mode = memory.mode
-        detail = slip_detail(
-            gap, memory.grip_gap_m, config.drop_gap_m, config.empty_gap_m, mode.name
-        )
-        if not detail:
-            return False
-        if mode != PickMode.PLACE and memory.drop_retries_used < config.drop_retries:
-            self._retry_grasp(memory, t, detail)
-        elif memory.drop_retries_used:
-            self._fail(memory, t, DROPPED, self._after_retries(memory, detail))
-        else:
-            self._fail(memory, t, DROPPED, detail)
-        return True
-
-    def _retry_grasp(self, memory: PickMemory, t: float, detail: str) -> None:
-        """The item slipped out into its bin (the robot felt its fingers close): open, go back to
-        the grasp pose of the same plan along the way the hand came, and grasp again."""
-        memory.drop_retries_used += 1
-        if not memory.first_drop_detail:
-            memory.first_drop_detail = detail
-        memory.log.append(
-            (t, f"slipped: {detail}; retry {memory.drop_retries_used} of "
-                f"{self._config.drop_retries}")
-        )
-        q_now, _ = self._commanded_q(memory, t)
-        waypoints = regrasp_waypoints(memory.plan, q_now, from_lift=memory.mode == PickMode.LIFT)
-        self._set_mode(memory, t, PickMode.APPROACH)
-        memory.trajectory = self._trajectory(t, waypoints)
-        memory.gripper = memory.gripper.toward(
-            t, memory.plan.grasp.finger_open_m, self._config.close_s
-        )
 
     # ---- outputs ----------------------------------------------------------------------------
 
@@ -589,6 +456,7 @@ class PickingController(LeafSystem):
 
 
 __all__ = [
-    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PickMemory", "PickMode", "PickingController",
-    "PickingControllerConfig", "PlacePhase", "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
+    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PLACE_FAILED", "PickMemory", "PickMode",
+    "PickingController", "PickingControllerConfig", "PlacePhase", "SHELF_NOT_FOUND",
+    "TARGET_NOT_FOUND", "ViewPhase",
 ]

@@ -1,0 +1,211 @@
+"""The PickingController's handlers from the grasp on: is the item held, did it slip, is it in
+the tote (a mixin of :class:`shelfpick.systems.picking_controller.PickingController`, which
+declares the ports and the memory these use; split out so each module stays one concern).
+
+What the robot senses is its own finger joints and the head camera:
+
+* GRASP: the fingers closed to nothing (``grasp_failed``), or stopped wider than the fitted
+  item by more than ``wide_grip_tolerance_m`` (they hold something else): open, back out along
+  the way in, and plan again without that candidate (``max_grasp_attempts`` in all), then
+  ``grasp_failed``.
+* LIFT / RETRACT: the gap closing by ``drop_gap_m`` means the item slipped back into its bin:
+  grasp again from the same plan (``drop_retries``), then ``dropped``.
+* PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
+  tote); the release; then the check: the arm withdraws, the head camera looks into the tote, and
+  the pick is DONE only when something lies there (``place_failed``, or ``dropped`` after a slip).
+"""
+
+import numpy as np
+from pydrake.systems.framework import Context
+
+from shelfpick.planning.grip import (
+    after_retries_detail,
+    empty_grip_detail,
+    finger_gap_m,
+    slip_detail,
+    wide_grip_detail,
+)
+from shelfpick.planning.pick_plan import (
+    carry_waypoints,
+    lift_waypoints,
+    planned_candidate,
+    regrasp_waypoints,
+    retract_waypoints,
+)
+from shelfpick.planning.place_check import check_posture, place_verdict
+from shelfpick.systems.pick_memory import (
+    DROPPED,
+    GRASP_FAILED,
+    PLACE_FAILED,
+    PickMemory,
+    PickMode,
+    PlacePhase,
+)
+
+
+class HoldAndPlaceHandlers:
+    """GRASP, LIFT, RETRACT and PLACE (see the module docstring)."""
+
+    def _handle_grasp(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
+        config = self._config
+        if t < memory.phase_start_s + config.close_s + config.grip_check_s:
+            return
+        gap = finger_gap_m(q, self._fingers[memory.arm])
+        empty = empty_grip_detail(gap, config.empty_gap_m)
+        candidate = planned_candidate(memory.plan)
+        wide = ""
+        if candidate is not None and candidate.from_model:
+            wide = wide_grip_detail(
+                gap, memory.plan.grasp.item_width_m, config.wide_grip_tolerance_m
+            )
+        if empty and memory.drop_retries_used:
+            # The item slipped out and the retry found nothing where it was.
+            self._fail(memory, t, DROPPED, self._after_retries(memory, empty))
+        elif wide or empty:
+            self._grasp_failed(memory, t, wide or empty)
+        else:
+            memory.grip_gap_m = gap
+            memory.log.append((t, f"grip gap {gap:.4f} m"))
+            self._record_attempt(memory, "held")
+            self._set_mode(memory, t, PickMode.LIFT)
+            q_now, _ = self._commanded_q(memory, t)
+            memory.trajectory = self._trajectory(t, lift_waypoints(memory.plan, q_now))
+
+    def _grasp_failed(self, memory: PickMemory, t: float, detail: str) -> None:
+        """Backs out to plan again without the failed candidate, or fails as ``grasp_failed``."""
+        self._record_attempt(memory, f"grasp failed: {detail}")
+        if len(memory.grasp_attempts) >= self._config.max_grasp_attempts:
+            self._fail(memory, t, GRASP_FAILED, detail)
+            return
+        memory.log.append((t, f"grasp failed: {detail}; backing out to try another grasp"))
+        q_now, _ = self._commanded_q(memory, t)
+        memory.trajectory = self._trajectory(t, retract_waypoints(memory.plan, q_now))
+        memory.gripper = memory.gripper.toward(
+            t, memory.plan.grasp.finger_open_m, self._config.close_s
+        )
+        memory.replan_after_s = memory.trajectory.end_time()
+        self._set_mode(memory, t, PickMode.PLAN_REACH)
+
+    @staticmethod
+    def _record_attempt(memory: PickMemory, result: str) -> None:
+        candidate = planned_candidate(memory.plan)
+        name = candidate.name if candidate is not None else f"{memory.plan.arm} arm"
+        memory.grasp_attempts = [*memory.grasp_attempts, {"candidate": name, "result": result}]
+
+    def _handle_lift(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
+        if self._handled_slip(context, memory, t, q) or t < memory.trajectory.end_time():
+            return
+        q_now, _ = self._commanded_q(memory, t)
+        self._set_mode(memory, t, PickMode.RETRACT)
+        memory.trajectory = self._trajectory(t, retract_waypoints(memory.plan, q_now))
+
+    def _handle_retract(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
+        if self._handled_slip(context, memory, t, q) or t < memory.trajectory.end_time():
+            return
+        q_now, _ = self._commanded_q(memory, t)
+        self._set_mode(memory, t, PickMode.PLACE)
+        memory.place_phase = PlacePhase.CARRY
+        memory.trajectory = self._trajectory(
+            t, carry_waypoints(memory.plan, q_now, self._base_indices)
+        )
+
+    def _handle_place(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
+        if memory.place_phase == PlacePhase.RELEASE:
+            self._after_release(context, memory, t)
+        elif memory.place_phase == PlacePhase.CHECK:
+            self._judge_place(context, memory, t)
+        elif not self._handled_slip(context, memory, t, q) and t >= memory.trajectory.end_time():
+            memory.place_phase = PlacePhase.RELEASE
+            memory.phase_start_s = t
+            memory.gripper = memory.gripper.toward(
+                t, memory.plan.grasp.finger_open_m, self._config.release_s / 2
+            )
+
+    def _place_check_available(self, context: Context) -> bool:
+        return self._config.place_check and self._tote_port.HasValue(context)
+
+    def _after_release(self, context: Context, memory: PickMemory, t: float) -> None:
+        if t < memory.phase_start_s + self._config.release_s:
+            return
+        if self._place_check_available(context):
+            self._start_place_check(memory, t)
+        else:
+            self._set_mode(memory, t, PickMode.DONE)
+
+    def _judge_place(self, context: Context, memory: PickMemory, t: float) -> None:
+        config = self._config
+        if t < memory.trajectory.end_time() + config.place_check_settle_s:
+            return
+        placed, detail, memory.place_check = place_verdict(
+            self._tote_port.Eval(context), config.place_check_min_pixels
+        )
+        memory.log.append((t, f"place check: {memory.place_check}"))
+        if placed:
+            self._set_mode(memory, t, PickMode.DONE)
+        elif memory.carry_slip_detail:
+            self._fail(memory, t, DROPPED, f"{memory.carry_slip_detail}; {detail}")
+        else:
+            self._fail(memory, t, PLACE_FAILED, detail)
+
+    def _start_place_check(self, memory: PickMemory, t: float) -> None:
+        """Withdraws the arm to where it was before the reach and aims the head into the tote."""
+        memory.place_phase = PlacePhase.CHECK
+        memory.log.append((t, "place check: looking into the tote"))
+        q_now, _ = self._commanded_q(memory, t)
+        q_check = check_posture(
+            self._plant, self._humanoid, memory.q_before_reach, q_now, self._base_indices,
+            self._head_indices, self._ordered_place,
+        )
+        memory.trajectory = self._trajectory(t, [q_now, q_check])
+
+    # ---- slips -------------------------------------------------------------------------------
+
+    @staticmethod
+    def _after_retries(memory: PickMemory, detail: str) -> str:
+        return after_retries_detail(memory.first_drop_detail, memory.drop_retries_used, detail)
+
+    def _handled_slip(self, context: Context, memory: PickMemory, t: float,
+                      q: np.ndarray) -> bool:
+        """While carrying (LIFT, RETRACT, PLACE's carry): when the item slipped out, grasp again
+        (back in its bin), look whether it fell into the tote (on the way there), or fail as
+        ``dropped`` (out of retries). Returns True when it slipped."""
+        config = self._config
+        gap = finger_gap_m(q, self._fingers[memory.arm])
+        mode = memory.mode
+        detail = slip_detail(
+            gap, memory.grip_gap_m, config.drop_gap_m, config.empty_gap_m, mode.name
+        )
+        if not detail:
+            return False
+        if mode != PickMode.PLACE and memory.drop_retries_used < config.drop_retries:
+            self._retry_grasp(memory, t, detail)
+        elif mode == PickMode.PLACE and self._place_check_available(context):
+            memory.carry_slip_detail = detail
+            memory.log.append((t, f"slipped: {detail}; looking whether it is in the tote"))
+            memory.gripper = memory.gripper.toward(
+                t, memory.plan.grasp.finger_open_m, config.release_s / 2
+            )
+            self._start_place_check(memory, t)
+        elif memory.drop_retries_used:
+            self._fail(memory, t, DROPPED, self._after_retries(memory, detail))
+        else:
+            self._fail(memory, t, DROPPED, detail)
+        return True
+
+    def _retry_grasp(self, memory: PickMemory, t: float, detail: str) -> None:
+        """The item slipped out into its bin (the robot felt its fingers close): open, go back to
+        the grasp pose of the same plan along the way the hand came, and grasp again."""
+        memory.drop_retries_used += 1
+        if not memory.first_drop_detail:
+            memory.first_drop_detail = detail
+        memory.log.append(
+            (t, f"slipped: {detail}; retry {memory.drop_retries_used} of "
+                f"{self._config.drop_retries}")
+        )
+        q_now, _ = self._commanded_q(memory, t)
+        waypoints = regrasp_waypoints(memory.plan, q_now, from_lift=memory.mode == PickMode.LIFT)
+        self._set_mode(memory, t, PickMode.APPROACH)
+        memory.trajectory = self._trajectory(t, waypoints)
+        memory.gripper = memory.gripper.toward(
+            t, memory.plan.grasp.finger_open_m, self._config.close_s
+        )

@@ -1,0 +1,105 @@
+"""The PickingController from the grasp on, alone with fixed inputs: a grasp on the fitted model
+that stops too wide backs out and tries the next candidate; the place check decides DONE."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+from test_picking_controller import Alone, dumbbell_points, no_look_config
+
+from shelfpick.perception.model_fit import ModelFit, model_primitive
+from shelfpick.systems.picking_controller import (
+    DROPPED,
+    GRASP_FAILED,
+    PLACE_FAILED,
+    PickMode,
+)
+
+DUMBBELL_DIMS = (0.155, 0.075, 0.065)
+
+
+def dumbbell_fit(centroid_W) -> ModelFit:
+    """The dumbbell's model where its voxels are: its long axis across the bin (world y)."""
+    X_WModel = RigidTransform(RotationMatrix.MakeZRotation(np.pi / 2), centroid_W)
+    return ModelFit(
+        primitive=model_primitive("dumbbell", DUMBBELL_DIMS), X_WModel=X_WModel.GetAsMatrix4(),
+        score=0.95, position_std_m=np.full(3, 0.002), yaw_std_deg=1.0, num_target_voxels=400,
+        explained_fraction=0.9,
+    )
+
+
+def with_fit_and_tote(alone: Alone, fit, pixels_in_tote=None) -> Alone:
+    context, controller = alone.context, alone.controller
+    controller.GetInputPort("target_fit").FixValue(context, fit)
+    controller.GetInputPort("obstacle_points_W").FixValue(context, np.zeros((0, 3)))
+    if pixels_in_tote is not None:
+        controller.GetInputPort("pixels_in_tote").FixValue(context, np.asarray(pixels_in_tote))
+    return alone
+
+
+@pytest.fixture(scope="module")
+def dumbbell():
+    points, centroid = dumbbell_points()
+    return points, centroid, dumbbell_fit(centroid)
+
+
+def test_a_grip_wider_than_the_fitted_item_backs_out_and_tries_the_next_candidate(dumbbell):
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    first = [c for c in memory.grasp_candidates if c["outcome"] == "planned"][0]
+    width = memory.plan.grasp.item_width_m
+    assert width == pytest.approx(first["item_width_m"], abs=1e-4)
+    # The fingers stop 4 cm wider than the item: they hold something else.
+    alone.set_fingers(memory.arm, (width + 0.04) / 2)
+    memory = alone.advance_until({PickMode.PLAN_REACH, PickMode.LIFT, PickMode.FAILED}, 25.0)
+    assert memory.mode == PickMode.PLAN_REACH
+    assert memory.grasp_attempts[0]["candidate"] == first["name"]
+    assert "hold something else" in memory.grasp_attempts[0]["result"]
+    # It backs out, plans again without that candidate and grasps with another one.
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 45.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    second = [c for c in memory.grasp_candidates if c["outcome"] == "planned"][0]
+    assert second["name"] != first["name"]
+    assert any(c["name"] == first["name"] and "not tried again" in c["outcome"]
+               for c in memory.grasp_candidates)
+    # That one closes on nothing: two attempts are the default budget, so the pick fails.
+    alone.set_fingers(memory.arm, 0.001)
+    memory = alone.advance_until({PickMode.FAILED, PickMode.LIFT}, 60.0)
+    assert memory.failure_reason == GRASP_FAILED
+    assert [a["candidate"] for a in memory.grasp_attempts] == [first["name"], second["name"]]
+
+
+def carry_to_release(alone: Alone, t_max: float):
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    alone.set_fingers(memory.arm, memory.plan.grasp.item_width_m / 2)
+    return alone.advance_until({PickMode.PLACE, PickMode.FAILED}, t_max)
+
+
+@pytest.mark.parametrize(
+    "pixels, mode, reason",
+    [([600.0, 450.0], PickMode.DONE, ""), ([3.0, 0.0], PickMode.FAILED, PLACE_FAILED)],
+)
+def test_the_place_check_decides_done(dumbbell, pixels, mode, reason):
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit, pixels)
+    assert carry_to_release(alone, 40.0).mode == PickMode.PLACE
+    memory = alone.advance_until({PickMode.DONE, PickMode.FAILED}, 70.0)
+    assert memory.mode == mode and memory.failure_reason == reason
+    assert memory.place_check["object_pixels"] == int(pixels[0])
+    assert any("place check: looking into the tote" in entry for _, entry in memory.log)
+
+
+def test_a_slip_on_the_way_is_judged_by_the_place_check(dumbbell):
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit, [0.0, 0.0])
+    memory = carry_to_release(alone, 40.0)
+    assert memory.mode == PickMode.PLACE
+    alone.set_fingers(memory.arm, 0.001)  # it slipped out on the way
+    memory = alone.advance_until({PickMode.DONE, PickMode.FAILED}, 70.0)
+    # Nothing in the tote: dropped, with the slip and what the camera saw.
+    assert memory.failure_reason == DROPPED
+    assert "during PLACE" in memory.failure_detail and "head camera sees 0" in memory.failure_detail
