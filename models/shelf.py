@@ -150,6 +150,16 @@ def bin_inner_box(bin_name: str) -> BinBox:
     )
 
 
+def bin_opening_y_range_Bin(bin_name: str) -> tuple[float, float]:
+    """The ``(y_min, y_max)`` of the bin's front opening in its bin frame: the inner width, less
+    the side flange that stands in front of an outer column's outer wall."""
+    _, col = _bin_row_col(bin_name)
+    y_min, y_max = COLUMN_Y_RANGES_M[col]
+    center = (y_min + y_max) / 2
+    edge = _SIDE_WALL_INNER_Y_M - SIDE_FLANGE_WIDTH_M
+    return max(y_min, -edge) - center, min(y_max, edge) - center
+
+
 def bin_inner_box_W(bin_name: str, X_WShelf: RigidTransform) -> BinBox:
     """Returns the free inside of ``bin_name`` with its pose in world, ``X_WBin``."""
     box = bin_inner_box(bin_name)

@@ -140,6 +140,9 @@ class GraspDecision:
         lift_m: How far the tool rises from the grasp.
         pitch_rad: How far the approach axis is pitched down from horizontal.
         tool_above_item_bottom_m: Height of the tool above the item's lowest point.
+        p_WToolEntry: Where the tool is once through the bin's opening, when the way in bends
+            there (the open hand enters where the opening is wide enough, then moves to
+            ``p_WToolAbove``); None: straight from the pre-grasp.
     """
 
     arm: str
@@ -153,6 +156,7 @@ class GraspDecision:
     lift_m: float
     pitch_rad: float
     tool_above_item_bottom_m: float
+    p_WToolEntry: np.ndarray | None = None
 
 
 class GraspDecisionError(ValueError):

@@ -32,7 +32,7 @@ from shelfpick.models.humanoid import (
     GRIPPER_OPEN_M,
     PALM_SIZE_M,
 )
-from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.models.shelf import bin_inner_box_W, bin_opening_y_range_Bin
 from shelfpick.planning.grasp import (
     FOREARM_RADIUS_M,
     PALM_NEAR_M,
@@ -51,6 +51,7 @@ from shelfpick.planning.grasp import (
 FRONT = "front"
 TOP = "top"
 WRIST_RADIUS_M = 0.035  # the wrist yaw link's sphere (models/humanoid.py)
+FRONT_TRIM_CLEARANCE_M = 0.02  # the front trim is 1 cm deep; the hand passes it by another
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,6 +176,20 @@ class _BinFrame:
     X_WBin: RigidTransform
     half_m: np.ndarray
     lip_z_Bin: float
+    opening_y_Bin: tuple[float, float]
+
+    def entry_y(self, wanted_y: float, hand_half_y: float, clearance_m: float) -> float | str:
+        """The tool's y as the open hand passes the opening (nearest ``wanted_y``), or why the
+        hand does not fit through it."""
+        low = self.opening_y_Bin[0] + hand_half_y + clearance_m
+        high = self.opening_y_Bin[1] - hand_half_y - clearance_m
+        if low > high:
+            width = self.opening_y_Bin[1] - self.opening_y_Bin[0]
+            return (
+                f"the open hand ({2 * hand_half_y:.3f} m across) does not fit through the bin's "
+                f"{width:.3f} m opening"
+            )
+        return float(np.clip(wanted_y, low, high))
 
     def walls_2d(self, clearance_m: float) -> list[tuple[np.ndarray, float]]:
         """The bin's side and back walls as half-planes ``n . p_xy <= b`` (no wall in front)."""
@@ -301,20 +316,24 @@ def _front_candidate(
     center = frame.X_WBin.inverse() @ box.X_WItem.translation()
     width = _extent_along(corners, closing_Bin)
     half = frame.half_m
+    # Depth along the approach: x measured from the item's center toward the opening (-approach),
+    # so a yawed pinch covers the item's faces, not its nearest corner.
+    toward_opening = -approach_Bin
     item = ItemExtent(
-        centroid_Bin=center, width_m=width, bottom_z_Bin=float(corners[:, 2].min()),
-        height_m=float(np.ptp(corners[:, 2])), front_x_Bin=float(corners[:, 0].max()),
+        centroid_Bin=np.array([0.0, 0.0, center[2]]), width_m=width,
+        bottom_z_Bin=float(corners[:, 2].min()), height_m=float(np.ptp(corners[:, 2])),
+        front_x_Bin=float(((corners - center) @ toward_opening).max()),
     )
     tool_z, pitch = tool_height_and_pitch(center[2], -half[2], frame.lip_z_Bin, grasp_config)
-    tool_x = tool_depth_x_Bin(item, tool_z, pitch, grasp_config)
+    depth = tool_depth_x_Bin(item, tool_z, pitch, grasp_config)
     if low_pitch:
-        lever = max(WRIST_TO_TOOL_M, half[0] - tool_x)
+        tool_x_Bin = center[0] + depth * toward_opening[0]
+        lever = max(WRIST_TO_TOOL_M, half[0] - tool_x_Bin)
         tool_z, pitch = tool_height_and_pitch(
             center[2], -half[2], frame.lip_z_Bin, grasp_config, lever_m=lever
         )
-        tool_x = tool_depth_x_Bin(item, tool_z, pitch, grasp_config)
-    t = (tool_x - center[0]) / approach_Bin[0]
-    p_line = center + t * approach_Bin
+        depth = tool_depth_x_Bin(item, tool_z, pitch, grasp_config)
+    p_line = center + depth * toward_opening
     p_line[2] = tool_z
     walls = frame.walls_2d(config.wall_clearance_m)
     limits = tuple(
@@ -330,8 +349,16 @@ def _front_candidate(
     p_grasp = p_line + shift * closing_Bin
     lift = lift_height_m(item, tool_z, pitch, frame.lip_z_Bin, half[2], grasp_config)
     p_above = p_grasp + lift * up
-    back = (half[0] + FINGER_LENGTH_M / 2 + pregrasp_standoff_m - p_above[0]) / -approach_Bin[0]
-    p_pregrasp = p_above - back * approach_Bin
+    # In straight through the opening (where it is wide enough for the open hand); only the last
+    # finger length goes along the yawed axis.
+    p_stage = p_above - FINGER_LENGTH_M * approach_Bin
+    hand_half_y = (max(PALM_SIZE_M[1] / 2, opening + FINGER_PAD_THICKNESS_M) * abs(closing_Bin[1])
+                   + FINGER_LENGTH_M / 2 * abs(approach_Bin[1]))
+    entry = _entry_points(frame, p_stage, hand_half_y, FINGER_LENGTH_M / 2, config,
+                          pregrasp_standoff_m)
+    if isinstance(entry, str):
+        return None, entry, 0, yaw_deg
+    p_pregrasp, p_entry = entry
     R_WBin = frame.X_WBin.rotation()
     R_WTool = tool_rotation_W(R_WBin @ approach_Bin, R_WBin @ closing_Bin, R_WBin @ up, pitch)
     blocked = _blocked_voxels(
@@ -343,8 +370,28 @@ def _front_candidate(
         finger_open_m=opening, finger_closed_m=max(0.0, width / 2 - grasp_config.squeeze_m),
         item_width_m=width, item_height_m=item.height_m, lift_m=lift, pitch_rad=pitch,
         tool_above_item_bottom_m=float(tool_z - item.bottom_z_Bin),
+        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry,
     )
     return decision, "", blocked, yaw_deg
+
+
+def _entry_points(
+    frame: _BinFrame, p_toward_Bin: np.ndarray, hand_half_y: float, hand_half_x: float,
+    config: GraspCandidatesConfig, pregrasp_standoff_m: float,
+) -> tuple[np.ndarray, np.ndarray | None] | str:
+    """The pre-grasp in front of the bin and, when the hand must enter elsewhere than in line with
+    ``p_toward_Bin`` (a flange narrows the opening), the entry point just inside it; or why the
+    open hand does not fit through the opening."""
+    y = frame.entry_y(float(p_toward_Bin[1]), hand_half_y, config.wall_clearance_m)
+    if isinstance(y, str):
+        return y
+    z = float(p_toward_Bin[2])
+    p_pregrasp = np.array([frame.half_m[0] + hand_half_x + pregrasp_standoff_m, y, z])
+    if abs(y - p_toward_Bin[1]) < 1e-3:
+        return p_pregrasp, None
+    # Past the front trim (a centimeter deep) before moving sideways.
+    p_entry = np.array([frame.half_m[0] - hand_half_x - FRONT_TRIM_CLEARANCE_M, y, z])
+    return p_pregrasp, p_entry
 
 
 def _top_candidate(
@@ -399,9 +446,14 @@ def _top_candidate(
     opening, shift = placement
     p_grasp = np.array([center[0], center[1], tool_z]) + shift * closing_Bin
     p_above = p_grasp + lift * up
-    p_pregrasp = np.array(
-        [half[0] + PALM_SIZE_M[1] / 2 + pregrasp_standoff_m, p_above[1], p_above[2]]
-    )
+    hand_half_y = ((opening + FINGER_PAD_THICKNESS_M) * abs(closing_Bin[1])
+                   + hand_half_m * abs(perpendicular[1]))
+    hand_half_x = ((opening + FINGER_PAD_THICKNESS_M) * abs(closing_Bin[0])
+                   + hand_half_m * abs(perpendicular[0]))
+    entry = _entry_points(frame, p_above, hand_half_y, hand_half_x, config, pregrasp_standoff_m)
+    if isinstance(entry, str):
+        return None, entry, 0
+    p_pregrasp, p_entry = entry
     R_WBin = frame.X_WBin.rotation()
     R_WTool = tool_rotation_W(-(R_WBin @ up), R_WBin @ closing_Bin, R_WBin @ up, 0.0)
     blocked = _blocked_voxels(
@@ -413,6 +465,7 @@ def _top_candidate(
         finger_open_m=opening, finger_closed_m=max(0.0, width / 2 - grasp_config.squeeze_m),
         item_width_m=width, item_height_m=top - bottom, lift_m=lift, pitch_rad=0.0,
         tool_above_item_bottom_m=float(tool_z - bottom),
+        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry,
     )
     return decision, "", blocked
 
@@ -464,6 +517,7 @@ def grasp_candidates(
     frame = _BinFrame(
         X_WBin=X_WBin, half_m=bin_box.half_size_m,
         lip_z_Bin=bin_lip_height_W(bin_name, X_WShelf) - float(X_WBin.translation()[2]),
+        opening_y_Bin=bin_opening_y_range_Bin(bin_name),
     )
     obstacles = np.zeros((0, 3)) if obstacle_points_W is None else np.asarray(obstacle_points_W)
     obstacles_Bin = X_WBin.inverse().multiply(obstacles.reshape(-1, 3).T).T

@@ -29,6 +29,7 @@ from shelfpick.planning.grasp_candidates import (
     TargetBox,
     grasp_candidates,
 )
+from shelfpick.planning.path_check import path_clearance
 from shelfpick.planning.reach import (
     REACH_INFEASIBLE,
     PlanningModel,
@@ -38,6 +39,9 @@ from shelfpick.planning.reach import (
     build_planning_model,
     plan_reach,
 )
+
+# Sampled joint-space paths may graze the shelf by this much (the postures keep 4 mm off it).
+PATH_PENETRATION_TOLERANCE_M = 0.002
 
 
 def target_points_array(target_points_W) -> np.ndarray:
@@ -130,7 +134,7 @@ def plan_pick(
             tried += 1
             try:
                 plan = _plan_decision(model, q_now, candidate.decision, ordered_place,
-                                      grasp_config, reach_config)
+                                      grasp_config, reach_config, base_indices)
             except ReachPlanError as error:
                 candidate.outcome = f"IK failed: {error.detail}"
                 continue
@@ -152,7 +156,8 @@ def plan_pick(
             target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
         )
         fallback.arm = decision.arm
-        plan = _plan_decision(model, q_now, decision, ordered_place, grasp_config, reach_config)
+        plan = _plan_decision(model, q_now, decision, ordered_place, grasp_config, reach_config,
+                              base_indices)
     except (GraspDecisionError, ReachPlanError) as error:
         detail = error.detail if isinstance(error, ReachPlanError) else str(error)
         fallback.outcome = f"failed: {detail}"
@@ -171,12 +176,41 @@ def _plan_decision(
     ordered_place: OrderedPlace,
     grasp_config: GraspConfig,
     reach_config: ReachConfig | None,
+    base_indices: Sequence[int],
 ) -> ReachPlan:
     p_WToolPlace = place_tool_position_W(
         np.asarray(ordered_place.p_WToteBottom_m), np.asarray(ordered_place.size_m), decision,
         grasp_config,
     )
-    return plan_reach(model, q_now, decision, p_WToolPlace, reach_config)
+    plan = plan_reach(model, q_now, decision, p_WToolPlace, reach_config)
+    check_plan_path(model, plan, q_now, base_indices)
+    return plan
+
+
+def check_plan_path(
+    model: PlanningModel,
+    plan: ReachPlan,
+    q_now: np.ndarray,
+    base_indices: Sequence[int],
+    min_distance_m: float = -PATH_PENETRATION_TOLERANCE_M,
+) -> None:
+    """Raises ``reach_infeasible`` when the path into the bin, up and back out would pass
+    through the shelf between the planned postures (see :mod:`shelfpick.planning.path_check`).
+    """
+    phases = (
+        ("approach", approach_waypoints(plan, q_now, base_indices)),
+        ("lift", lift_waypoints(plan, plan.q_grasp)),
+        ("retract", retract_waypoints(plan, plan.q_lift)),
+    )
+    for phase, waypoints in phases:
+        clearance = path_clearance(model, waypoints)
+        if clearance.distance_m < min_distance_m:
+            raise ReachPlanError(
+                REACH_INFEASIBLE,
+                f"the {phase} path passes {-clearance.distance_m * 1000:.0f} mm into the shelf "
+                f"({clearance.bodies}, segment {clearance.segment + 1} of "
+                f"{len(waypoints) - 1})",
+            )
 
 
 def _no_grasp_detail(candidates: list[GraspCandidate]) -> str:
@@ -258,6 +292,7 @@ def regrasp_waypoints(plan: ReachPlan, q_now: np.ndarray, from_lift: bool) -> li
 __all__ = [
     "approach_waypoints",
     "base_pose_W",
+    "check_plan_path",
     "carry_waypoints",
     "lift_waypoints",
     "missing_target_detail",

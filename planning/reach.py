@@ -41,26 +41,13 @@ from shelfpick.models.humanoid import (
 )
 from shelfpick.models.shelf import add_shelf
 from shelfpick.planning.grasp import GraspDecision
+from shelfpick.planning.reach_seeds import aligned_arm_seed, forward_arm_seed
 
 REACH_INFEASIBLE = "reach_infeasible"
 
 ARM_JOINTS = {"left": LEFT_ARM_JOINTS, "right": RIGHT_ARM_JOINTS}
 FINGER_JOINTS = {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}
 TOOL_FRAMES = {"left": LEFT_TOOL_FRAME, "right": RIGHT_TOOL_FRAME}
-
-_SHOULDER_HALF_WIDTH_M = 0.20
-
-# Arm raised forward, elbow bent, palm facing inward: an IK seed in front of the chest.
-_FORWARD_ARM_SEED = {
-    "shoulder_pitch": -1.3,
-    "shoulder_roll": 0.0,
-    "shoulder_yaw": 0.0,
-    "elbow_pitch": -0.5,
-    "wrist_yaw": 0.0,
-    "wrist_pitch": 0.2,
-    "wrist_roll": 0.0,
-}
-
 
 class ReachPlanError(RuntimeError):
     """The reach cannot be planned.
@@ -198,8 +185,10 @@ class ReachPlan:
     candidates: list = dataclasses.field(default_factory=list)
 
 
-def _free_joints(arm: str, move_base: bool) -> list[str]:
-    joints = list(ARM_JOINTS[arm]) + [SQUAT_JOINT, *WAIST_JOINTS]
+def _free_joints(arm: str, move_base: bool, move_torso: bool = True) -> list[str]:
+    joints = list(ARM_JOINTS[arm])
+    if move_torso:
+        joints += [SQUAT_JOINT, *WAIST_JOINTS]
     if move_base:
         joints += list(BASE_JOINTS[:2])
     return joints
@@ -291,6 +280,8 @@ def solve_tool_pose(
     base_yaw_free: bool = False,
     what: str = "tool pose",
     avoid_shelf: bool = True,
+    move_torso: bool = True,
+    allow_flip: bool = True,
 ) -> np.ndarray:
     """Solves for a posture with the tool of ``arm`` at ``X_WToolDesired``.
 
@@ -308,6 +299,9 @@ def solve_tool_pose(
         base_yaw_free: Let the base turn as well (for the place).
         what: Names the posture in errors.
         avoid_shelf: Keep ``min_distance_to_shelf_m`` from the shelf.
+        move_torso: Let the squat and the waist move (else only the arm, and the base when
+            ``move_base``).
+        allow_flip: Try the orientation turned half about the tool's z too.
 
     Returns:
         The posture: of the feasible solutions (the first feasible seed per orientation), the
@@ -326,7 +320,7 @@ def solve_tool_pose(
         raise ValueError(
             f"q_current must have shape ({model.plant.num_positions()},), got {q_current.shape}"
         )
-    free = _free_joints(arm, move_base)
+    free = _free_joints(arm, move_base, move_torso)
     if base_yaw_free:
         free.append(BASE_JOINTS[2])
     lower, upper = free_joint_bounds(model, q_current, free, config.max_base_step_m)
@@ -339,7 +333,10 @@ def solve_tool_pose(
     p_W = X_WToolDesired.translation()
     best = None
     failures = []
-    for R_WTool in (X_WToolDesired.rotation(), X_WToolDesired.rotation() @ R_flip):
+    orientations = [X_WToolDesired.rotation()]
+    if allow_flip:
+        orientations.append(X_WToolDesired.rotation() @ R_flip)
+    for R_WTool in orientations:
         for seed in q_seeds[: config.max_seeds]:
             result, q = _solve_ik(
                 model, arm, R_WTool, p_W, (lower, upper), cost, seed, config, avoid_shelf
@@ -359,48 +356,6 @@ def solve_tool_pose(
 
 
 _SOLVER = SnoptSolver() if SnoptSolver().available() and SnoptSolver().enabled() else None
-
-
-def forward_arm_seed(model: PlanningModel, q_current: np.ndarray, arm: str) -> np.ndarray:
-    """Returns ``q_current`` with ``arm`` raised forward in front of the chest (an IK seed)."""
-    q = np.array(q_current, dtype=float)
-    sign = 1.0 if arm == "left" else -1.0
-    for suffix, value in _FORWARD_ARM_SEED.items():
-        if suffix in ("shoulder_roll", "shoulder_yaw", "wrist_yaw", "wrist_roll"):
-            value = sign * value
-        q[model.joint_index(f"{arm}_{suffix}")] = value
-    return q
-
-
-def aligned_arm_seed(
-    model: PlanningModel,
-    q_current: np.ndarray,
-    arm: str,
-    p_WTarget: np.ndarray,
-    reach_m: float = 0.5,
-    max_step_m: float | None = None,
-) -> np.ndarray:
-    """Returns an IK seed with the base stepped so that ``arm``'s shoulder stands ``reach_m``
-    straight behind the target (along the robot's heading) and the arm raised forward.
-
-    Reaching straight ahead keeps the upper arm clear of a bin's side walls, which a diagonal
-    reach from where the robot stands would hit; the solver does not find that step by itself.
-    """
-    q = forward_arm_seed(model, q_current, arm)
-    x_index, y_index, yaw_index = (model.joint_index(name) for name in BASE_JOINTS)
-    yaw = q[yaw_index]
-    forward_W = np.array([np.cos(yaw), np.sin(yaw)])
-    left_W = np.array([-np.sin(yaw), np.cos(yaw)])
-    side = 1.0 if arm == "left" else -1.0
-    p_xy = np.asarray(p_WTarget, dtype=float)[:2] - reach_m * forward_W
-    p_xy -= side * _SHOULDER_HALF_WIDTH_M * left_W
-    if max_step_m is not None:
-        step = p_xy - q[[x_index, y_index]]
-        length = np.linalg.norm(step)
-        if length > max_step_m:
-            p_xy = q[[x_index, y_index]] + step * (max_step_m / length)
-    q[x_index], q[y_index] = p_xy
-    return q
 
 
 def _with_fingers(model: PlanningModel, q: np.ndarray, arm: str, opening_m: float) -> np.ndarray:
@@ -447,16 +402,13 @@ def plan_reach(
         q_seeds=[aligned, forward_arm_seed(model, q_start, arm), q_start],
         what="pre-grasp posture",
     )
-    q_approach = _approach_postures(model, q_pregrasp, grasp, aligned, config)
-    q_grasp = solve_tool_pose(
-        model,
-        q_approach[-1],
-        arm,
-        grasp.X_WToolGrasp,
-        config,
-        q_seeds=[q_approach[-1], aligned, forward_arm_seed(model, q_approach[-1], arm)],
-        what="grasp posture",
+    # Keep the hand turned as the pre-grasp realized it: a half turn about the tool's axis between
+    # two postures would sweep the open fingers through the bin's walls.
+    grasp = dataclasses.replace(
+        grasp, X_WToolGrasp=_as_realized(model, q_pregrasp, arm, grasp.X_WToolGrasp)
     )
+    q_approach = _approach_postures(model, q_pregrasp, grasp, aligned, config)
+    q_grasp = _grasp_posture(model, q_approach[-1], grasp, aligned, config)
     q_retract = q_pregrasp
     return ReachPlan(
         arm=arm,
@@ -468,6 +420,46 @@ def plan_reach(
         q_retract=q_retract,
         q_place=_place_posture(model, q_start, q_retract, grasp, p_WToolPlace, config),
     )
+
+
+def _as_realized(
+    model: PlanningModel, q: np.ndarray, arm: str, X_WToolDesired: RigidTransform
+) -> RigidTransform:
+    """``X_WToolDesired``, or it turned half about the tool's z, whichever the tool at ``q`` is
+    nearer to (the symmetric gripper realizes either)."""
+    R_WToolNow = model.tool_pose(q, arm).rotation()
+    R_desired = X_WToolDesired.rotation()
+    R_flipped = R_desired @ RotationMatrix.MakeZRotation(np.pi)
+
+    def angle(R: RotationMatrix) -> float:
+        return abs(R_WToolNow.inverse().multiply(R).ToAngleAxis().angle())
+
+    R_best = R_desired if angle(R_desired) <= angle(R_flipped) else R_flipped
+    return RigidTransform(R_best, X_WToolDesired.translation())
+
+
+def _grasp_posture(
+    model: PlanningModel,
+    q_above: np.ndarray,
+    grasp: GraspDecision,
+    aligned: np.ndarray,
+    config: ReachConfig,
+) -> np.ndarray:
+    """The grasp from above it: the arm alone first (the hand then moves down, not along an arc
+    of the torso and the base that could sweep it through the bin's ceiling), else everything
+    the reach may move."""
+    arm = grasp.arm
+    try:
+        return solve_tool_pose(
+            model, q_above, arm, grasp.X_WToolGrasp, config, q_seeds=[q_above],
+            move_base=False, move_torso=False, what="grasp posture", allow_flip=False,
+        )
+    except ReachPlanError:
+        return solve_tool_pose(
+            model, q_above, arm, grasp.X_WToolGrasp, config,
+            q_seeds=[q_above, aligned, forward_arm_seed(model, q_above, arm)],
+            what="grasp posture", allow_flip=False,
+        )
 
 
 def _approach_postures(
@@ -484,10 +476,19 @@ def _approach_postures(
     R_WTool = grasp.X_WToolGrasp.rotation()
     q_approach = []
     q_previous = q_pregrasp
+    start_W = grasp.p_WToolPregrasp
+    if grasp.p_WToolEntry is not None:
+        q_previous = solve_tool_pose(
+            model, q_previous, arm, RigidTransform(R_WTool, grasp.p_WToolEntry), config,
+            q_seeds=[q_previous, aligned, forward_arm_seed(model, q_previous, arm)],
+            what="entry posture", allow_flip=False,
+        )
+        q_approach.append(q_previous)
+        start_W = grasp.p_WToolEntry
     num = config.num_approach_waypoints + 1
     for k in range(1, num + 1):
         s = k / num
-        p_W = (1 - s) * grasp.p_WToolPregrasp + s * grasp.p_WToolAbove
+        p_W = (1 - s) * start_W + s * grasp.p_WToolAbove
         try:
             q_previous = solve_tool_pose(
                 model,
@@ -496,7 +497,7 @@ def _approach_postures(
                 RigidTransform(R_WTool, p_W),
                 config,
                 q_seeds=[q_previous, aligned, forward_arm_seed(model, q_previous, arm)],
-                what=f"approach waypoint {k}/{num}",
+                what=f"approach waypoint {k}/{num}", allow_flip=False,
             )
         except ReachPlanError:
             # An intermediate waypoint only straightens the path; the last one (above the
