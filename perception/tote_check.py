@@ -9,6 +9,7 @@ import dataclasses
 
 import numpy as np
 
+from shelfpick.models.catalog import BACKGROUND_LABEL
 from shelfpick.perception.camera_model import (
     CameraIntrinsics,
     check_probability_image,
@@ -46,10 +47,15 @@ class ToteView:
     Attributes:
         object_pixels: Depth returns inside the tote above its floor (something lies there).
         target_pixels: Those of them the segmenter labels as the target (argmax).
+        other_label: The label (not the target's, not the background's) the segmenter gives
+            most of the others, -1 when none.
+        other_label_pixels: How many it gives that label.
     """
 
     object_pixels: int
     target_pixels: int
+    other_label: int = -1
+    other_label_pixels: int = 0
 
 
 def pixels_in_tote(
@@ -93,7 +99,13 @@ def pixels_in_tote(
     inside = points_in_box_mask(points_W, X_WBox, size)
     flat = probabilities.reshape(-1, probabilities.shape[2])
     labels = np.argmax(flat[pixels[inside]], axis=1)
+    counts = np.bincount(labels, minlength=probabilities.shape[2])
+    others = counts.copy()
+    others[[int(target_label), BACKGROUND_LABEL]] = 0
+    other_label = int(np.argmax(others))
     return ToteView(
         object_pixels=int(np.count_nonzero(inside)),
-        target_pixels=int(np.count_nonzero(labels == int(target_label))),
+        target_pixels=int(counts[int(target_label)]),
+        other_label=other_label if others[other_label] > 0 else -1,
+        other_label_pixels=int(others[other_label]),
     )

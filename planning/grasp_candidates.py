@@ -419,7 +419,7 @@ def _top_candidate(
         travel_z = max(top + config.min_finger_margin_m + FINGER_LENGTH_M / 2, over_lip_z)
     lift = max(travel_z - tool_z, frame.lip_z_Bin + grasp_config.lip_clearance_m - bottom, 0.02)
     hand_top = tool_z + lift + WRIST_TO_TOOL_M + FOREARM_RADIUS_M + config.ceiling_clearance_m
-    if hand_top > half[2]:
+    if hand_top > half[2] + 1e-4:
         return None, (
             f"no room above the item: the lifted hand would reach {hand_top - half[2]:.3f} m "
             f"past the bin's ceiling"

@@ -10,12 +10,14 @@ Postures are the humanoid's positions in instance order; ``base_indices`` are th
 planar base joints (``BASE_JOINTS``: x, y, yaw) in that order.
 """
 
+import dataclasses
 from collections.abc import Collection, Sequence
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.grasp import (
     GraspConfig,
     GraspDecision,
@@ -27,6 +29,7 @@ from shelfpick.planning.grasp_candidates import (
     GraspCandidate,
     GraspCandidatesConfig,
     TargetBox,
+    box_from_points,
     grasp_candidates,
 )
 from shelfpick.planning.path_check import path_clearance
@@ -39,6 +42,9 @@ from shelfpick.planning.reach import (
     build_planning_model,
     plan_reach,
 )
+
+# Candidates on the segment's box the reach IK tries, when the fitted model has none feasible.
+SEGMENT_IK_CANDIDATES = 2
 
 # Sampled joint-space paths may graze the shelf by this much (the postures keep 4 mm off it).
 PATH_PENETRATION_TOLERANCE_M = 0.002
@@ -90,8 +96,10 @@ def plan_pick(
 
     With ``target_box`` (the fitted model) the grasp candidates on it are tried best first, at
     most ``max_ik_candidates`` of them through the reach IK; the first feasible one is the plan.
-    When none is feasible, or without a box, the grasp comes from the segment's voxels
-    (:func:`shelfpick.planning.grasp.decide_grasp`, the fallback).
+    When none is feasible, or without a box, the candidates on the segment's bounding box are
+    tried (``SEGMENT_IK_CANDIDATES`` of them), and last the segment's voxels decide the grasp
+    (:func:`shelfpick.planning.grasp.decide_grasp`, the fallback). Every candidate's plan also
+    passes the path check (:func:`check_plan_path`).
 
     Args:
         target_points_W: (N, 3) centers of the target's occupied voxels (N > 0).
@@ -118,27 +126,25 @@ def plan_pick(
     grasp_config = grasp_config or GraspConfig()
     model = build_planning_model(X_WShelf)
     X_WBase = base_pose_W(q_now, base_indices)
+    attempt = _CandidateTrial(model, q_now, ordered_place, grasp_config, reach_config,
+                              base_indices, excluded)
     candidates: list[GraspCandidate] = []
-    if target_box is not None:
-        candidates = grasp_candidates(
-            target_box, X_WShelf, bin_name, X_WBase, obstacle_points_W, grasp_config,
-            candidates_config,
-        )
-        tried = 0
-        for candidate in candidates:
-            if candidate.name in excluded:
-                candidate.outcome = "not tried again: its grasp failed"
-                continue
-            if candidate.refused or tried >= max_ik_candidates:
-                continue
-            tried += 1
-            try:
-                plan = _plan_decision(model, q_now, candidate.decision, ordered_place,
-                                      grasp_config, reach_config, base_indices)
-            except ReachPlanError as error:
-                candidate.outcome = f"IK failed: {error.detail}"
-                continue
-            candidate.outcome = "planned"
+    layouts = [(target_box, max_ik_candidates, "")] if target_box is not None else []
+    if len(target_points_W):
+        # The segment's bounding box: its width is no measure of the item's, so a grip on it is
+        # not checked against it (from_model False).
+        X_WBin = bin_inner_box_W(bin_name, X_WShelf).X_ShelfBin
+        layouts.append((box_from_points(target_points_W, X_WBin), SEGMENT_IK_CANDIDATES,
+                        "segment box: "))
+    for box, budget, prefix in layouts:
+        laid_out = grasp_candidates(box, X_WShelf, bin_name, X_WBase, obstacle_points_W,
+                                    grasp_config, candidates_config)
+        for candidate in laid_out:
+            candidate.name = prefix + candidate.name
+            candidate.from_model = not prefix
+        candidates += laid_out
+        plan = attempt.first_feasible(laid_out, budget)
+        if plan is not None:
             plan.candidates = candidates
             return plan
     fallback = GraspCandidate(
@@ -156,8 +162,7 @@ def plan_pick(
             target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
         )
         fallback.arm = decision.arm
-        plan = _plan_decision(model, q_now, decision, ordered_place, grasp_config, reach_config,
-                              base_indices)
+        plan = attempt.plan(decision)
     except (GraspDecisionError, ReachPlanError) as error:
         detail = error.detail if isinstance(error, ReachPlanError) else str(error)
         fallback.outcome = f"failed: {detail}"
@@ -165,8 +170,44 @@ def plan_pick(
         failure.candidates = candidates
         raise failure from error
     fallback.outcome = "planned"
-    plan.candidates = candidates if target_box is not None else []
+    plan.candidates = candidates
     return plan
+
+
+@dataclasses.dataclass
+class _CandidateTrial:
+    """Plans candidates through the reach IK and the path check (what plan_pick tries with)."""
+
+    model: PlanningModel
+    q_now: np.ndarray
+    ordered_place: OrderedPlace
+    grasp_config: GraspConfig
+    reach_config: ReachConfig | None
+    base_indices: Sequence[int]
+    excluded: Collection[str]
+
+    def plan(self, decision: GraspDecision) -> ReachPlan:
+        return _plan_decision(self.model, self.q_now, decision, self.ordered_place,
+                              self.grasp_config, self.reach_config, self.base_indices)
+
+    def first_feasible(self, candidates: list[GraspCandidate], budget: int) -> ReachPlan | None:
+        """Tries up to ``budget`` candidates best first; marks each with what happened."""
+        tried = 0
+        for candidate in candidates:
+            if candidate.name in self.excluded:
+                candidate.outcome = "not tried again: its grasp failed"
+                continue
+            if candidate.refused or tried >= budget:
+                continue
+            tried += 1
+            try:
+                plan = self.plan(candidate.decision)
+            except ReachPlanError as error:
+                candidate.outcome = f"IK failed: {error.detail}"
+                continue
+            candidate.outcome = "planned"
+            return plan
+        return None
 
 
 def _plan_decision(
@@ -214,14 +255,18 @@ def check_plan_path(
 
 
 def _no_grasp_detail(candidates: list[GraspCandidate]) -> str:
-    """Why no candidate was planned: the fallback's failure, and the model's candidates'."""
+    """Why no candidate was planned: the fallback's failure, and the other candidates'."""
     fallback = candidates[-1]
     parts = [fallback.outcome.removeprefix("failed: ")]
-    model_candidates = candidates[:-1]
-    if model_candidates:
-        tried = [c for c in model_candidates if c.outcome]
-        refused = [c for c in model_candidates if c.refused]
-        parts.append(f"{len(tried)} model grasp(s) failed the IK, {len(refused)} refused")
+    for label, group in (
+        ("model", [c for c in candidates[:-1] if c.from_model]),
+        ("segment box", [c for c in candidates[:-1] if not c.from_model]),
+    ):
+        if not group:
+            continue
+        tried = [c for c in group if c.outcome.startswith("IK failed")]
+        refused = [c for c in group if c.refused]
+        parts.append(f"{len(tried)} {label} grasp(s) failed the IK, {len(refused)} refused")
         reasons = sorted({c.refused.split(" (")[0] for c in refused})
         if reasons:
             parts.append("refused: " + "; ".join(reasons))

@@ -66,13 +66,18 @@ def place_verdict(pixels_in_tote: Sequence[float], min_pixels: int) -> tuple[boo
     """Whether the tote holds something, why not, and the record for ``result.json``.
 
     Args:
-        pixels_in_tote: (object pixels, target pixels) as the tote check counted them.
+        pixels_in_tote: (object pixels, target pixels, the other label seen most, its pixels) as
+            the tote check counted them.
         min_pixels: Object pixels that mean something lies in the tote.
     """
-    object_pixels, target_pixels = (int(round(value)) for value in pixels_in_tote)
+    object_pixels, target_pixels, other_label, other_pixels = (
+        int(round(value)) for value in pixels_in_tote
+    )
     record = {
         "object_pixels": object_pixels,
         "target_pixels": target_pixels,
+        "other_label": other_label,
+        "other_label_pixels": other_pixels,
         "min_pixels": int(min_pixels),
     }
     if object_pixels >= min_pixels:

@@ -478,13 +478,16 @@ def _approach_postures(
     q_previous = q_pregrasp
     start_W = grasp.p_WToolPregrasp
     if grasp.p_WToolEntry is not None:
-        q_previous = solve_tool_pose(
-            model, q_previous, arm, RigidTransform(R_WTool, grasp.p_WToolEntry), config,
-            q_seeds=[q_previous, aligned, forward_arm_seed(model, q_previous, arm)],
-            what="entry posture", allow_flip=False,
-        )
-        q_approach.append(q_previous)
-        start_W = grasp.p_WToolEntry
+        try:
+            q_previous = solve_tool_pose(
+                model, q_previous, arm, RigidTransform(R_WTool, grasp.p_WToolEntry), config,
+                q_seeds=[q_previous, aligned, forward_arm_seed(model, q_previous, arm)],
+                what="entry posture", allow_flip=False,
+            )
+            q_approach.append(q_previous)
+            start_W = grasp.p_WToolEntry
+        except ReachPlanError:
+            pass  # straight from the pre-grasp then; the path check judges that way in
     num = config.num_approach_waypoints + 1
     for k in range(1, num + 1):
         s = k / num

@@ -74,6 +74,16 @@ def _figure_pair(figures: dict, scale: float = 1.0, digits: int = 2, unit: str =
     )
 
 
+def _others_row(others: dict | None) -> str:
+    """The row of picks where no other item left the shelf (the scenes where one did)."""
+    if not others or not others["known"]:
+        return "| no other item left the shelf | not reported |"
+    text = f"{others['clean']}/{others['known']} picks"
+    if others["scenes"]:
+        text += " (not in: " + ", ".join(others["scenes"]) + ")"
+    return f"| no other item left the shelf | {text} |"
+
+
 def _time_figures(figures: dict) -> str:
     return (
         f"median {_fmt(figures['median'], digits=0, unit=' s')}, "
@@ -116,6 +126,7 @@ def summary_markdown(sweep: dict) -> str:
         f"| failure reasons | {failures} |",
         f"| controller believed done, plant says failed | {believed_text} (of "
         f"{summary['controller_believed_success_known']} picks that report the belief) |",
+        _others_row(summary.get("others_left_shelf")),
         f"| wall time per pick | {_time_figures(summary['wall_s_per_pick'])} |",
         f"| sim time per pick | {_time_figures(summary['sim_time_s_per_pick'])} |",
         f"| peak RSS per pick | {_peak_figures(summary.get('peak_rss_mb_per_pick'))} |",

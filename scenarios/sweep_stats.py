@@ -52,6 +52,7 @@ ROW_KEYS = (
     "peak_rss_mb",
     "model_fit_position_error_m",
     "model_fit_orientation_error_deg",
+    "others_left_shelf",
     "reused",
 )
 
@@ -170,6 +171,10 @@ def scene_row(scene: dict, result: dict | None, wall_s: float | None, reused: bo
     fit = result.get("target_model_fit") or {}
     row["model_fit_position_error_m"] = _finite_or_none(fit.get("position_error_m"))
     row["model_fit_orientation_error_deg"] = _finite_or_none(fit.get("orientation_error_deg"))
+    outcome = result.get("outcome") or {}
+    left = outcome.get("items_left_shelf")
+    # ";"-joined (a CSV cell); None where the result does not say (a crash, an old result).
+    row["others_left_shelf"] = None if left is None else ";".join(left)
     row["reused"] = bool(reused)
     return row
 
@@ -208,6 +213,14 @@ def believed_but_failed(rows: Sequence[dict]) -> list[str]:
     ]
 
 
+def others_left_shelf(rows: Sequence[dict]) -> dict:
+    """In how many picks (of those that report it) no other item left the shelf, and the scenes
+    where one did."""
+    known = [row for row in rows if row.get("others_left_shelf") is not None]
+    scenes = [row["scene"] for row in known if row["others_left_shelf"]]
+    return {"known": len(known), "clean": len(known) - len(scenes), "scenes": scenes}
+
+
 def summarize(rows: Sequence[dict], sweep_wall_s: float | None = None) -> dict:
     """The sweep's summary.
 
@@ -235,6 +248,7 @@ def summarize(rows: Sequence[dict], sweep_wall_s: float | None = None) -> dict:
             sorted(Counter(row["failure_reason"] for row in picks if not row["success"]).items())
         ),
         "believed_success_but_failed": {"count": len(believed), "scenes": believed},
+        "others_left_shelf": others_left_shelf(picks),
         "controller_believed_success_known": sum(
             1 for row in picks if row["controller_believed_success"] is not None
         ),

@@ -177,7 +177,7 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
             "obstacle_points_W", Value[object](np.zeros((0, 3)))
         )
         # Optional: what the head camera sees in the tote (ToteCheckSystem), for the place check.
-        self._tote_port = self.DeclareVectorInputPort("pixels_in_tote", 2)
+        self._tote_port = self.DeclareVectorInputPort("pixels_in_tote", 4)
 
         num_actuated = len(self._plant.GetJointActuatorIndices(self._humanoid))
         self.DeclareVectorOutputPort(

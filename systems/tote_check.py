@@ -3,8 +3,9 @@ adapter over :func:`shelfpick.perception.tote_check.target_pixels_in_box`).
 
 Ports: inputs ``depth_image`` (a Drake ``ImageDepth32F``), ``probabilities`` ((H, W, N) float32,
 the segmenter's output for the same frame) and ``X_WC`` (the camera pose); output
-``pixels_in_tote`` (2-vector: the depth returns inside the tote above its floor, and how many
-of them the segmenter labels as the target). Computed only when evaluated: the controller reads
+``pixels_in_tote`` (4-vector: the depth returns inside the tote above its floor, how many of
+them the segmenter labels as the target, the other label it gives most of the rest (-1: none)
+and how many it gives that label). Computed only when evaluated: the controller reads
 it once, when it checks the place.
 """
 
@@ -46,7 +47,7 @@ class ToteCheckSystem(LeafSystem):
         self._X_WC_port = self.DeclareAbstractInputPort(
             "X_WC", AbstractValue.Make(RigidTransform())
         )
-        self.DeclareVectorOutputPort("pixels_in_tote", 2, self._calc_pixels)
+        self.DeclareVectorOutputPort("pixels_in_tote", 4, self._calc_pixels)
 
     @property
     def tote_box(self) -> ToteBox:
@@ -56,10 +57,11 @@ class ToteCheckSystem(LeafSystem):
         probabilities = self._probabilities_port.Eval(context)
         depth = self._depth_port.Eval(context)
         if probabilities is None or np.size(probabilities) == 0 or depth.size() == 0:
-            output.SetFromVector([0.0, 0.0])
+            output.SetFromVector([0.0, 0.0, -1.0, 0.0])
             return
         view = pixels_in_tote(
             np.asarray(depth.data)[:, :, 0], probabilities, self._intrinsics,
             self._X_WC_port.Eval(context), self._target_label, self._box,
         )
-        output.SetFromVector([float(view.object_pixels), float(view.target_pixels)])
+        output.SetFromVector([float(view.object_pixels), float(view.target_pixels),
+                              float(view.other_label), float(view.other_label_pixels)])

@@ -81,7 +81,8 @@ def carry_to_release(alone: Alone, t_max: float):
 
 @pytest.mark.parametrize(
     "pixels, mode, reason",
-    [([600.0, 450.0], PickMode.DONE, ""), ([3.0, 0.0], PickMode.FAILED, PLACE_FAILED)],
+    [([600.0, 450.0, 5.0, 20.0], PickMode.DONE, ""),
+     ([3.0, 0.0, -1.0, 0.0], PickMode.FAILED, PLACE_FAILED)],
 )
 def test_the_place_check_decides_done(dumbbell, pixels, mode, reason):
     points, centroid, fit = dumbbell
@@ -95,7 +96,8 @@ def test_the_place_check_decides_done(dumbbell, pixels, mode, reason):
 
 def test_a_slip_on_the_way_is_judged_by_the_place_check(dumbbell):
     points, centroid, fit = dumbbell
-    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit, [0.0, 0.0])
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit,
+                              [0.0, 0.0, -1.0, 0.0])
     memory = carry_to_release(alone, 40.0)
     assert memory.mode == PickMode.PLACE
     alone.set_fingers(memory.arm, 0.001)  # it slipped out on the way

@@ -191,6 +191,20 @@ def test_summary_counts_failures_and_the_believed_but_failed_picks():
     assert summary["measures"]["final_shell"]["box_iou"]["n"] == 0
     assert summary["wall_s_per_pick"]["total"] == 8.0
     assert summary["sim_time_s_per_pick"]["median"] == 10.0
+    # None of these results says which items left the shelf.
+    assert summary["others_left_shelf"] == {"known": 0, "clean": 0, "scenes": []}
+
+
+def test_summary_counts_the_picks_where_another_item_left_the_shelf():
+    def row(name, left):
+        result = {"success": not left, "outcome": {"items_left_shelf": left}}
+        return scene_row({"scene": name}, result, wall_s=1.0, reused=False)
+
+    rows = [row("a", []), row("b", ["rawlings_baseball"]), row("c", []),
+            scene_row({"scene": "crash"}, {"failure_reason": "crashed"}, None, reused=False)]
+    assert rows[1]["others_left_shelf"] == "rawlings_baseball"
+    assert rows[3]["others_left_shelf"] is None
+    assert summarize(rows)["others_left_shelf"] == {"known": 3, "clean": 2, "scenes": ["b"]}
 
 
 # --- arguments ------------------------------------------------------------------------------

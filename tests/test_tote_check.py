@@ -62,6 +62,7 @@ def test_an_empty_tote_shows_only_its_floor_and_an_item_in_it_counts():
     other = render(SceneBox(pose([1.02, -0.58, 0.74]), (0.1, 0.06, 0.05), OTHER))
     view = pixels_in_tote(other.depth, other.probabilities, INTRINSICS, X_WC, TARGET, box)
     assert view.object_pixels == item_pixels and view.target_pixels == 0
+    assert view.other_label == OTHER and view.other_label_pixels == item_pixels
 
 
 def test_an_item_beside_the_tote_does_not_count():
@@ -82,10 +83,11 @@ def test_bad_input_names_the_bad_value():
 
 
 def test_the_verdict_needs_enough_pixels_and_says_what_it_saw():
-    placed, detail, record = place_verdict([120.0, 100.0], 40)
+    placed, detail, record = place_verdict([120.0, 100.0, 7.0, 15.0], 40)
     assert placed and detail == ""
-    assert record == {"object_pixels": 120, "target_pixels": 100, "min_pixels": 40}
-    placed, detail, record = place_verdict([3.0, 0.0], 40)
+    assert record == {"object_pixels": 120, "target_pixels": 100, "other_label": 7,
+                      "other_label_pixels": 15, "min_pixels": 40}
+    placed, detail, record = place_verdict([3.0, 0.0, -1.0, 0.0], 40)
     assert not placed
     assert "sees 3 pixels" in detail and "40 needed" in detail
 
@@ -102,7 +104,8 @@ def test_the_system_counts_its_inputs_frame():
     dut.GetInputPort("X_WC").FixValue(context, RigidTransform(X_WC))
     counts = dut.GetOutputPort("pixels_in_tote").Eval(context)
     item_pixels = np.count_nonzero(frame.label_image == TARGET)
-    np.testing.assert_array_equal(counts, [item_pixels, item_pixels])
+    np.testing.assert_array_equal(counts, [item_pixels, item_pixels, -1, 0])
     # Before the segmenter's first frame: nothing seen.
     dut.GetInputPort("probabilities").FixValue(context, np.zeros((0, 0, NUM_LABELS), np.float32))
-    np.testing.assert_array_equal(dut.GetOutputPort("pixels_in_tote").Eval(context), [0, 0])
+    np.testing.assert_array_equal(dut.GetOutputPort("pixels_in_tote").Eval(context),
+                                  [0, 0, -1, 0])
