@@ -281,21 +281,23 @@ def horizontal_axes_Bin(box: TargetBox, X_WBin: RigidTransform) -> list[np.ndarr
 
 def _blocked_voxels(
     obstacles_Bin: np.ndarray, p_Tool_Bin: np.ndarray, R_BinTool: np.ndarray,
-    opening_m: float, sweep_up_m: float,
+    opening_m: float, sweep_up_m: float, step_m: float = 0.005,
 ) -> int:
-    """Other items' voxels inside either finger's box at the grasp, swept up by ``sweep_up_m``
-    (the way the fingers come down or go in)."""
+    """Other items' voxels inside either finger's box at the grasp, or in its way down from
+    ``sweep_up_m`` above it (the fingers descend from above the grasp onto it)."""
     if len(obstacles_Bin) == 0:
         return 0
-    local = (obstacles_Bin - p_Tool_Bin) @ R_BinTool  # in the tool frame
-    along_y = np.abs(local[:, 1])
-    in_y = (along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
-    in_x = np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2
-    in_z = np.abs(local[:, 2]) <= FINGER_LENGTH_M / 2
-    up = obstacles_Bin[:, 2] - p_Tool_Bin[2]
-    inside = in_y & in_x & in_z
-    swept = in_y & (np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2 + sweep_up_m) & (up >= 0)
-    return int(np.count_nonzero(inside | (swept & in_z)))
+    up_Tool = R_BinTool.T @ np.array([0.0, 0.0, 1.0])
+    blocked = np.zeros(len(obstacles_Bin), dtype=bool)
+    for rise in np.arange(0.0, sweep_up_m + step_m / 2, step_m):
+        local = (obstacles_Bin - p_Tool_Bin) @ R_BinTool - rise * up_Tool  # the pads raised
+        along_y = np.abs(local[:, 1])
+        blocked |= (
+            (along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
+            & (np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2)
+            & (np.abs(local[:, 2]) <= FINGER_LENGTH_M / 2)
+        )
+    return int(np.count_nonzero(blocked))
 
 
 def _front_candidate(
@@ -362,7 +364,7 @@ def _front_candidate(
     R_WBin = frame.X_WBin.rotation()
     R_WTool = tool_rotation_W(R_WBin @ approach_Bin, R_WBin @ closing_Bin, R_WBin @ up, pitch)
     blocked = _blocked_voxels(
-        obstacles_Bin, p_grasp, (R_WBin.inverse() @ R_WTool).matrix(), opening, 0.0
+        obstacles_Bin, p_grasp, (R_WBin.inverse() @ R_WTool).matrix(), opening, lift
     )
     decision = GraspDecision(
         arm="", X_WToolGrasp=RigidTransform(R_WTool, frame.X_WBin @ p_grasp),

@@ -168,3 +168,21 @@ def test_config_validation_names_the_field():
         GraspCandidatesConfig(max_front_yaw_deg=80.0).validate()
     with pytest.raises(ValueError, match=r"GraspCandidatesConfig.wall_clearance_m must be >= 0"):
         GraspCandidatesConfig(wall_clearance_m=-1.0).validate()
+
+
+def test_a_voxel_above_the_finger_blocks_the_way_down():
+    _, half = bin_frame()
+    X_WBin, _ = bin_frame()
+    # Flush against the wall: only top pinches across the depth remain.
+    box = item_on_floor((0.0, half[1] - 0.03 - 0.010), (0.10, 0.06, 0.04))
+    top = usable(grasp_candidates(box, X_WShelf, BIN, X_WBase))[0]
+    assert top.kind == TOP and top.blocked_voxels == 0
+    tool_Bin = X_WBin.inverse() @ top.decision.X_WToolGrasp.translation()
+    closing_Bin = X_WBin.rotation().inverse() @ top.decision.X_WToolGrasp.rotation().col(1)
+    finger_Bin = tool_Bin + (top.decision.finger_open_m + FINGER_PAD_THICKNESS_M / 2) * closing_Bin
+    # Voxels of something resting over the finger's place, 2 to 3 cm above the grasp.
+    above = finger_Bin + np.array([[0.0, 0.0, dz] for dz in (0.02, 0.025, 0.03)]) + [0, 0, 0.04]
+    blocked = grasp_candidates(box, X_WShelf, BIN, X_WBase,
+                               obstacle_points_W=X_WBin.multiply(above.T).T)
+    same = [c for c in blocked if c.name == top.name][0]
+    assert same.blocked_voxels == 3
