@@ -47,11 +47,12 @@ class PickingControllerConfig:
             backs out and the next candidate is planned.
         place_check: After the release, withdraw the arm and look into the tote with the head
             camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
-            DONE only when the tote holds something, else it fails as ``place_failed``.
+            DONE only when the tote holds something the segmenter labels the target, else it
+            fails as ``place_failed``.
         place_check_settle_s: How long the head holds still before the look is judged (the
             sensor renders after the gate's dwell, and delivers its lagged frames).
         place_check_min_pixels: Depth returns inside the tote, above its floor, that mean
-            something lies there.
+            something lies there; as many must be labelled the target.
         grasp: Grasp decision numbers.
         grasp_candidates: The grasp candidates' numbers.
         reach: Reach IK numbers.

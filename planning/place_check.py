@@ -63,12 +63,16 @@ def _nearest_angle(angle: float, reference: float) -> float:
 
 
 def place_verdict(pixels_in_tote: Sequence[float], min_pixels: int) -> tuple[bool, str, dict]:
-    """Whether the tote holds something, why not, and the record for ``result.json``.
+    """Whether the target lies in the tote, why not, and the record for ``result.json``.
+
+    Something must lie there (``min_pixels`` depth returns inside the tote above its floor) and
+    the segmenter must see the target in it (``min_pixels`` of them labelled the target): another
+    item pulled along into the tote is not the target.
 
     Args:
         pixels_in_tote: (object pixels, target pixels, the other label seen most, its pixels) as
             the tote check counted them.
-        min_pixels: Object pixels that mean something lies in the tote.
+        min_pixels: See above.
     """
     object_pixels, target_pixels, other_label, other_pixels = (
         int(round(value)) for value in pixels_in_tote
@@ -80,8 +84,13 @@ def place_verdict(pixels_in_tote: Sequence[float], min_pixels: int) -> tuple[boo
         "other_label_pixels": other_pixels,
         "min_pixels": int(min_pixels),
     }
-    if object_pixels >= min_pixels:
+    if object_pixels >= min_pixels and target_pixels >= min_pixels:
         return True, "", record
+    if object_pixels >= min_pixels:
+        return False, (
+            f"the head camera sees {object_pixels} pixels of something inside the tote, but only "
+            f"{target_pixels} of them the target ({min_pixels} needed): another item is there"
+        ), record
     return False, (
         f"the head camera sees {object_pixels} pixels of anything inside the tote "
         f"({target_pixels} of them the target; {min_pixels} needed): the item is not there"

@@ -12,7 +12,8 @@ What the robot senses is its own finger joints and the head camera:
   grasp again from the same plan (``drop_retries``), then ``dropped``.
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
   tote); the release; then the check: the arm withdraws, the head camera looks into the tote, and
-  the pick is DONE only when something lies there (``place_failed``, or ``dropped`` after a slip).
+  the pick is DONE only when something the segmenter labels the target lies there
+  (``place_failed``, or ``dropped`` after a slip).
 """
 
 import numpy as np

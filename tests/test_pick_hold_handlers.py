@@ -82,7 +82,8 @@ def carry_to_release(alone: Alone, t_max: float):
 @pytest.mark.parametrize(
     "pixels, mode, reason",
     [([600.0, 450.0, 5.0, 20.0], PickMode.DONE, ""),
-     ([3.0, 0.0, -1.0, 0.0], PickMode.FAILED, PLACE_FAILED)],
+     ([3.0, 0.0, -1.0, 0.0], PickMode.FAILED, PLACE_FAILED),
+     ([700.0, 0.0, 33.0, 205.0], PickMode.FAILED, PLACE_FAILED)],  # another item is there
 )
 def test_the_place_check_decides_done(dumbbell, pixels, mode, reason):
     points, centroid, fit = dumbbell

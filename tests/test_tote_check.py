@@ -87,6 +87,8 @@ def test_the_verdict_needs_enough_pixels_and_says_what_it_saw():
     assert placed and detail == ""
     assert record == {"object_pixels": 120, "target_pixels": 100, "other_label": 7,
                       "other_label_pixels": 15, "min_pixels": 40}
+    placed, detail, _ = place_verdict([700.0, 0.0, 33.0, 205.0], 40)
+    assert not placed and "another item is there" in detail and "only 0 of them" in detail
     placed, detail, record = place_verdict([3.0, 0.0, -1.0, 0.0], 40)
     assert not placed
     assert "sees 3 pixels" in detail and "40 needed" in detail
