@@ -87,9 +87,10 @@ def reach_bin(plant, humanoid, q_view, X_WShelf, bin_name, item, place) -> list[
         X_WItem = box_W.X_ShelfBin @ RigidTransform(p_Bin)
         start = time.perf_counter()
         try:
+            box = TargetBox(X_WItem, size)
             plan = plan_pick(
-                X_WItem.translation()[None, :], X_WItem.translation(), X_WShelf, bin_name, place,
-                q_view, base_indices, target_box=TargetBox(X_WItem, size),
+                box.corners_W(), X_WItem.translation(), X_WShelf, bin_name, place, q_view,
+                base_indices, target_box=box,
             )
             outcome, detail = "reached", planned_candidate_name(plan)
         except ReachPlanError as error:
