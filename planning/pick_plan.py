@@ -11,7 +11,7 @@ planar base joints (``BASE_JOINTS``: x, y, yaw) in that order.
 """
 
 import dataclasses
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Sequence
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -147,31 +147,41 @@ def plan_pick(
         if plan is not None:
             plan.candidates = candidates
             return plan
+    return _segment_fallback(attempt, candidates, lambda: decide_grasp(
+        target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
+    ))
+
+
+def _segment_fallback(
+    attempt: "_CandidateTrial",
+    candidates: list[GraspCandidate],
+    decide: Callable[[], GraspDecision],
+) -> ReachPlan:
+    """The last resort: the grasp on the segment's voxels (``decide()``); raises
+    ``reach_infeasible`` with every candidate's story when it fails too."""
     fallback = GraspCandidate(
         name="front pinch on the segment's voxels (fallback)", kind="front", arm="", score=0.0,
         decision=None, from_model=False,
     )
     candidates.append(fallback)
-    if fallback.name in excluded:
+    error = None
+    if fallback.name in attempt.excluded:
         fallback.outcome = "not tried again: its grasp failed"
-        failure = ReachPlanError(REACH_INFEASIBLE, _no_grasp_detail(candidates))
-        failure.candidates = candidates
-        raise failure
-    try:
-        decision = decide_grasp(
-            target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
-        )
-        fallback.arm = decision.arm
-        plan = attempt.plan(decision)
-    except (GraspDecisionError, ReachPlanError) as error:
-        detail = error.detail if isinstance(error, ReachPlanError) else str(error)
-        fallback.outcome = f"failed: {detail}"
-        failure = ReachPlanError(REACH_INFEASIBLE, _no_grasp_detail(candidates))
-        failure.candidates = candidates
-        raise failure from error
-    fallback.outcome = "planned"
-    plan.candidates = candidates
-    return plan
+    else:
+        try:
+            decision = decide()
+            fallback.arm = decision.arm
+            plan = attempt.plan(decision)
+            fallback.outcome = "planned"
+            plan.candidates = candidates
+            return plan
+        except (GraspDecisionError, ReachPlanError) as caught:
+            error = caught
+            detail = caught.detail if isinstance(caught, ReachPlanError) else str(caught)
+            fallback.outcome = f"failed: {detail}"
+    failure = ReachPlanError(REACH_INFEASIBLE, _no_grasp_detail(candidates))
+    failure.candidates = candidates
+    raise failure from error
 
 
 @dataclasses.dataclass

@@ -329,14 +329,10 @@ def solve_tool_pose(
         q_seeds = [forward_arm_seed(model, q_current, arm), q_current]
     q_seeds = [np.clip(np.asarray(seed, dtype=float), lower, upper) for seed in q_seeds]
 
-    R_flip = RotationMatrix.MakeZRotation(np.pi)
     p_W = X_WToolDesired.translation()
     best = None
     failures = []
-    orientations = [X_WToolDesired.rotation()]
-    if allow_flip:
-        orientations.append(X_WToolDesired.rotation() @ R_flip)
-    for R_WTool in orientations:
+    for R_WTool in _orientations(X_WToolDesired, allow_flip):
         for seed in q_seeds[: config.max_seeds]:
             result, q = _solve_ik(
                 model, arm, R_WTool, p_W, (lower, upper), cost, seed, config, avoid_shelf
@@ -353,6 +349,12 @@ def solve_tool_pose(
             f"({', '.join(sorted(set(failures)))})",
         )
     return best[1]
+
+
+def _orientations(X_WToolDesired: RigidTransform, allow_flip: bool) -> list[RotationMatrix]:
+    """The desired orientation, and (``allow_flip``) it turned half about the tool's z."""
+    R = X_WToolDesired.rotation()
+    return [R, R @ RotationMatrix.MakeZRotation(np.pi)] if allow_flip else [R]
 
 
 _SOLVER = SnoptSolver() if SnoptSolver().available() and SnoptSolver().enabled() else None
