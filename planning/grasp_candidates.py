@@ -255,6 +255,22 @@ def finger_placement(
     return float(opening_m), float((d_plus - d_minus) / 2)
 
 
+def _place_fingers(
+    p_Bin: np.ndarray, closing_Bin: np.ndarray, across_Bin: np.ndarray, pad_half_extent_m: float,
+    width_m: float, walls: list[tuple[np.ndarray, float]], grasp_config: GraspConfig,
+    config: GraspCandidatesConfig,
+) -> tuple[float, float] | str:
+    """:func:`finger_placement` for an item ``width_m`` wide centered at ``p_Bin``, with each
+    finger's room to the walls on either side along ``closing_Bin`` (a pad reaching
+    ``pad_half_extent_m`` along ``across_Bin``)."""
+    limits = tuple(
+        max_inner_distance_m(p_Bin[:2], sign * closing_Bin[:2], across_Bin[:2],
+                             pad_half_extent_m, walls)
+        for sign in (1.0, -1.0)
+    )
+    return finger_placement(width_m / 2, limits, grasp_config, config)
+
+
 def _extent_along(corners: np.ndarray, direction: np.ndarray) -> float:
     values = corners @ direction
     return float(values.max() - values.min())
@@ -338,13 +354,8 @@ def _front_candidate(
     p_line = center + depth * toward_opening
     p_line[2] = tool_z
     walls = frame.walls_2d(config.wall_clearance_m)
-    limits = tuple(
-        max_inner_distance_m(
-            p_line[:2], sign * closing_Bin[:2], approach_Bin[:2], FINGER_LENGTH_M / 2, walls
-        )
-        for sign in (1.0, -1.0)
-    )
-    placement = finger_placement(width / 2, limits, grasp_config, config)
+    placement = _place_fingers(p_line, closing_Bin, approach_Bin, FINGER_LENGTH_M / 2, width,
+                               walls, grasp_config, config)
     if isinstance(placement, str):
         return None, placement, 0, yaw_deg
     opening, shift = placement
@@ -436,13 +447,8 @@ def _top_candidate(
                                      walls)
         if reach + FINGER_PAD_THICKNESS_M < hand_half_m:
             return None, "the hand does not fit between the item's center and a wall", 0
-    limits = tuple(
-        max_inner_distance_m(
-            center[:2], sign * closing_Bin[:2], perpendicular[:2], FINGER_PAD_WIDTH_M / 2, walls
-        )
-        for sign in (1.0, -1.0)
-    )
-    placement = finger_placement(width / 2, limits, grasp_config, config)
+    placement = _place_fingers(center, closing_Bin, perpendicular, FINGER_PAD_WIDTH_M / 2, width,
+                               walls, grasp_config, config)
     if isinstance(placement, str):
         return None, placement, 0
     opening, shift = placement
