@@ -28,6 +28,26 @@ def empty_grip_detail(gap_m: float, empty_gap_m: float) -> str:
     return ""
 
 
+def no_contact_detail(gap_m: float, commanded_gap_m: float, tolerance_m: float) -> str:
+    """Returns why the closed fingers touch nothing ("" when they stopped on something).
+
+    The fingers are commanded past the item's faces, so fingers that reach their command met no
+    resistance: the item is narrower along the closing axis than planned (turned, or not where
+    the plan put it), or the fingers only brushed it.
+
+    Args:
+        gap_m: The finger gap after closing.
+        commanded_gap_m: The gap the fingers were commanded to (both fingers).
+        tolerance_m: A gap within this of the command counts as reaching it.
+    """
+    if commanded_gap_m > 0 and gap_m <= commanded_gap_m + tolerance_m:
+        return (
+            f"the fingers closed to {gap_m * 1000:.1f} mm, their command "
+            f"{commanded_gap_m * 1000:.1f} mm: they touch nothing"
+        )
+    return ""
+
+
 def wide_grip_detail(gap_m: float, item_width_m: float, tolerance_m: float) -> str:
     """Returns why the closed fingers hold something other than the item ("" when the gap fits).
 
@@ -73,4 +93,11 @@ def after_retries_detail(first_slip_detail: str, retries_used: int, detail: str)
     return f"{first_slip_detail}; after {retries_used} retry grasp(s) {detail}"
 
 
-__all__ = ["after_retries_detail", "empty_grip_detail", "finger_gap_m", "slip_detail"]
+__all__ = [
+    "after_retries_detail",
+    "empty_grip_detail",
+    "finger_gap_m",
+    "no_contact_detail",
+    "slip_detail",
+    "wide_grip_detail",
+]

@@ -42,6 +42,10 @@ class PickingControllerConfig:
         wide_grip_tolerance_m: After closing, a finger gap wider than the grasped item's width
             (from its fitted model) by more than this means the fingers stopped on something
             else (a neighbour, the item's edge), and the grasp failed.
+        contact_tolerance_m: After closing, a finger gap within this of the commanded gap means
+            the fingers reached their command without touching anything: they close further
+            from there, by the grasp's squeeze, until they stop on something or close empty.
+        max_recloses: How many times one grasp closes further before it is judged.
         max_ik_candidates: How many grasp candidates the reach IK tries at most.
         max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
             backs out and the next candidate is planned.
@@ -73,6 +77,8 @@ class PickingControllerConfig:
     drop_retries: int = 1
     update_period_s: float = 0.01
     wide_grip_tolerance_m: float = 0.025
+    contact_tolerance_m: float = 0.006
+    max_recloses: int = 4
     max_ik_candidates: int = 4
     max_grasp_attempts: int = 2
     place_check: bool = True
@@ -91,7 +97,8 @@ class PickingControllerConfig:
             prefix: How the message names this config.
         """
         for name in ("capture_s", "close_s", "grip_check_s", "release_s", "empty_gap_m",
-                     "drop_gap_m", "wide_grip_tolerance_m", "place_check_settle_s",
+                     "drop_gap_m", "wide_grip_tolerance_m", "contact_tolerance_m",
+                     "place_check_settle_s",
                      "place_check_min_pixels"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
@@ -100,11 +107,10 @@ class PickingControllerConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{prefix}.{name} must be > 0, got {value!r}")
-        retries = self.drop_retries
-        if isinstance(retries, bool) or int(retries) != retries or retries < 0:
-            raise ValueError(
-                f"{prefix}.drop_retries must be an integer >= 0, got {self.drop_retries!r}"
-            )
+        for name in ("drop_retries", "max_recloses"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 0:
+                raise ValueError(f"{prefix}.{name} must be an integer >= 0, got {value!r}")
         for name in ("max_ik_candidates", "max_grasp_attempts"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:

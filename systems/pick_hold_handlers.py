@@ -4,10 +4,12 @@ declares the ports and the memory these use; split out so each module stays one 
 
 What the robot senses is its own finger joints and the head camera:
 
-* GRASP: the fingers closed to nothing (``grasp_failed``), or stopped wider than the fitted
-  item by more than ``wide_grip_tolerance_m`` (they hold something else): open, back out along
-  the way in, and plan again without that candidate (``max_grasp_attempts`` in all), then
-  ``grasp_failed``.
+* GRASP: fingers that reached their command touched nothing (the item is narrower than planned
+  along the closing axis, or elsewhere): they close further, a squeeze at a time, until they stop
+  on something (``max_recloses``). Then: the fingers closed to nothing (``grasp_failed``), or
+  stopped wider than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something
+  else): open, back out along the way in, and plan again without that candidate
+  (``max_grasp_attempts`` in all), then ``grasp_failed``.
 * LIFT / RETRACT: the gap closing by ``drop_gap_m`` means the item slipped back into its bin:
   grasp again from the same plan (``drop_retries``), then ``dropped``.
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
@@ -23,6 +25,7 @@ from shelfpick.planning.grip import (
     after_retries_detail,
     empty_grip_detail,
     finger_gap_m,
+    no_contact_detail,
     slip_detail,
     wide_grip_detail,
 )
@@ -53,6 +56,8 @@ class HoldAndPlaceHandlers:
             return
         gap = finger_gap_m(q, self._fingers[memory.arm])
         empty = empty_grip_detail(gap, config.empty_gap_m)
+        if not empty and self._closed_further(memory, t, gap):
+            return
         candidate = planned_candidate(memory.plan)
         wide = ""
         if candidate is not None and candidate.from_model:
@@ -67,10 +72,27 @@ class HoldAndPlaceHandlers:
         else:
             memory.grip_gap_m = gap
             memory.log.append((t, f"grip gap {gap:.4f} m"))
-            self._record_attempt(memory, "held")
+            closed_further = f", after closing further {memory.grasp_recloses} time(s)" * bool(
+                memory.grasp_recloses
+            )
+            self._record_attempt(memory, f"held{closed_further}")
             self._set_mode(memory, t, PickMode.LIFT)
             q_now, _ = self._commanded_q(memory, t)
             memory.trajectory = self._trajectory(t, lift_waypoints(memory.plan, q_now))
+
+    def _closed_further(self, memory: PickMemory, t: float, gap_m: float) -> bool:
+        """When the fingers reached their command without touching anything, commands them a
+        squeeze past where they are and restarts the grasp's timer (True); else False."""
+        config = self._config
+        touch = no_contact_detail(gap_m, 2 * memory.gripper.to_m, config.contact_tolerance_m)
+        if not touch or memory.grasp_recloses >= config.max_recloses:
+            return False
+        memory.grasp_recloses += 1
+        memory.log.append((t, f"{touch}; closing further"))
+        target_m = max(0.0, gap_m / 2 - config.grasp.squeeze_m)
+        memory.gripper = memory.gripper.toward(t, target_m, config.close_s)
+        memory.phase_start_s = t
+        return True
 
     def _grasp_failed(self, memory: PickMemory, t: float, detail: str) -> None:
         """Backs out to plan again without the failed candidate, or fails as ``grasp_failed``."""

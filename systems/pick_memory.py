@@ -70,7 +70,9 @@ class PickMemory:
         failure_reason: One of ``FAILURE_REASONS`` once FAILED, else "".
         failure_detail: What failed, in words.
         plan: The pick's plan (None before PLAN_REACH succeeds); ``arm`` its arm, ``grip_gap_m``
-            the finger gap judged a grip, ``drop_retries_used`` the slips grasped again.
+            the finger gap judged a grip, ``grasp_recloses`` how often the current grasp's
+            fingers closed further after touching nothing, ``drop_retries_used`` the slips
+            grasped again.
         grasp_candidates: The grasp candidates considered, as ``GraspCandidate.record()``
             dicts (with what happened to each tried), also when no plan was found.
         place_check: What the head camera saw in the tote after the release (None before).
@@ -97,6 +99,7 @@ class PickMemory:
     arm: str = "left"
     gripper: GripperRamp = GripperRamp()
     grip_gap_m: float = float("nan")
+    grasp_recloses: int = 0
     drop_retries_used: int = 0
     first_drop_detail: str = ""
     grasp_candidates: list[dict] = dataclasses.field(default_factory=list)

@@ -406,6 +406,7 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
     def _handle_approach(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
         if t >= memory.trajectory.end_time():
             self._set_mode(memory, t, PickMode.GRASP)
+            memory.grasp_recloses = 0
             memory.gripper = memory.gripper.toward(
                 t, memory.plan.grasp.finger_closed_m, self._config.close_s
             )

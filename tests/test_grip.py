@@ -7,6 +7,7 @@ from shelfpick.planning.grip import (
     after_retries_detail,
     empty_grip_detail,
     finger_gap_m,
+    no_contact_detail,
     slip_detail,
 )
 
@@ -21,6 +22,17 @@ def test_closed_on_nothing_is_reported_with_the_gap():
         "the fingers closed to a 2.0 mm gap: nothing between them"
     )
     assert empty_grip_detail(0.15, 0.008) == ""
+
+
+def test_fingers_that_reach_their_command_touch_nothing():
+    # Commanded to 73 mm (a squeeze past an item planned 113 mm wide): stopping at 76 mm is
+    # reaching the command; stopping at 90 mm is resting on something.
+    assert no_contact_detail(0.076, 0.073, 0.006) == (
+        "the fingers closed to 76.0 mm, their command 73.0 mm: they touch nothing"
+    )
+    assert no_contact_detail(0.090, 0.073, 0.006) == ""
+    # Fingers commanded fully shut are judged by the empty-grip check instead.
+    assert no_contact_detail(0.004, 0.0, 0.006) == ""
 
 
 def test_a_slip_is_a_closing_beyond_the_settling_of_a_firm_grip():

@@ -71,6 +71,35 @@ def test_a_grip_wider_than_the_fitted_item_backs_out_and_tries_the_next_candidat
     assert [a["candidate"] for a in memory.grasp_attempts] == [first["name"], second["name"]]
 
 
+def test_fingers_that_touch_nothing_close_further_until_they_stop_on_the_item(dumbbell):
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    commanded_m = memory.plan.grasp.finger_closed_m
+    squeeze_m = alone.controller._config.grasp.squeeze_m
+    # The fingers reach their command: the item is narrower there than planned.
+    alone.set_fingers(memory.arm, commanded_m)
+    t_grasp = alone.context.get_time()
+    while alone.context.get_time() < t_grasp + 5.0:
+        alone.simulator.AdvanceTo(alone.context.get_time() + 0.05)
+        memory = alone.controller.memory(alone.context)
+        if memory.grasp_recloses:
+            break
+    assert memory.mode == PickMode.GRASP
+    assert memory.grasp_recloses == 1
+    assert memory.gripper.to_m == pytest.approx(max(0.0, commanded_m - squeeze_m))
+    assert "they touch nothing; closing further" in memory.log[-1][1]
+    # Closing further, they stop on the item short of the new command: it is held.
+    alone.set_fingers(memory.arm, commanded_m - squeeze_m / 2)
+    memory = alone.advance_until({PickMode.LIFT, PickMode.PLAN_REACH, PickMode.FAILED}, 30.0)
+    assert memory.mode == PickMode.LIFT, memory.failure_detail
+    assert memory.grasp_recloses == 1
+    assert memory.grasp_attempts[-1]["result"] == "held, after closing further 1 time(s)"
+    assert memory.grip_gap_m == pytest.approx(2 * commanded_m - squeeze_m)
+
+
 def carry_to_release(alone: Alone, t_max: float):
     alone.simulator.Initialize()
     memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
