@@ -300,7 +300,8 @@ def solve_tool_pose(
         what: Names the posture in errors.
         avoid_shelf: Keep ``min_distance_to_shelf_m`` from the shelf.
         move_torso: Let the squat and the waist move (else only the arm, and the base when
-            ``move_base``).
+            ``move_base``); the torso lifts above standing tall only when no posture without
+            the lift is feasible.
         allow_flip: Try the orientation turned half about the tool's z too.
 
     Returns:
@@ -327,21 +328,24 @@ def solve_tool_pose(
     cost = (motion_cost_weights(model, free, config), q_current)
     if q_seeds is None:
         q_seeds = [forward_arm_seed(model, q_current, arm), q_current]
-    q_seeds = [np.clip(np.asarray(seed, dtype=float), lower, upper) for seed in q_seeds]
 
     p_W = X_WToolDesired.translation()
     best = None
     failures = []
-    for R_WTool in _orientations(X_WToolDesired, allow_flip):
-        for seed in q_seeds[: config.max_seeds]:
-            result, q = _solve_ik(
-                model, arm, R_WTool, p_W, (lower, upper), cost, seed, config, avoid_shelf
-            )
-            if result.is_success():
-                if best is None or result.get_optimal_cost() < best[0]:
-                    best = (result.get_optimal_cost(), result.GetSolution(q))
-                break
-            failures.append(str(result.get_solution_result()))
+    for bounds in _torso_lift_stages(model, q_current, lower, upper, move_torso):
+        seeds = [np.clip(np.asarray(seed, dtype=float), *bounds) for seed in q_seeds]
+        for R_WTool in _orientations(X_WToolDesired, allow_flip):
+            for seed in seeds[: config.max_seeds]:
+                result, q = _solve_ik(
+                    model, arm, R_WTool, p_W, bounds, cost, seed, config, avoid_shelf
+                )
+                if result.is_success():
+                    if best is None or result.get_optimal_cost() < best[0]:
+                        best = (result.get_optimal_cost(), result.GetSolution(q))
+                    break
+                failures.append(str(result.get_solution_result()))
+        if best is not None:
+            break
     if best is None:
         raise ReachPlanError(
             REACH_INFEASIBLE,
@@ -349,6 +353,25 @@ def solve_tool_pose(
             f"({', '.join(sorted(set(failures)))})",
         )
     return best[1]
+
+
+def _torso_lift_stages(
+    model: PlanningModel, q_current: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    move_torso: bool,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The IK's bounds to try in order: the torso no higher than standing tall (or than it is
+    already lifted) first, then the whole lift. Lifting is slow (the joint's speed limit) and
+    raises the arm the controller tracks, so it is used only where the hand cannot reach
+    without it (the rows above the shoulders)."""
+    if not move_torso:
+        return [(lower, upper)]
+    index = model.joint_index(SQUAT_JOINT)
+    standing_m = min(upper[index], max(0.0, q_current[index]))
+    if upper[index] <= standing_m:
+        return [(lower, upper)]
+    capped = np.array(upper)
+    capped[index] = standing_m
+    return [(lower, capped), (lower, upper)]
 
 
 def _orientations(X_WToolDesired: RigidTransform, allow_flip: bool) -> list[RotationMatrix]:

@@ -7,6 +7,8 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from shelfpick.models.humanoid import (
     BASE_JOINTS,
     LEFT_ARM_JOINTS,
+    SQUAT_JOINT,
+    SQUAT_RANGE_M,
     nominal_positions,
     positions_from_joint_values,
 )
@@ -153,3 +155,23 @@ def test_cost_weights_make_base_steps_expensive(model):
 def test_reach_config_errors_name_the_prefix_the_field_and_the_value():
     with pytest.raises(ValueError, match=r"controller.reach.max_seeds must be >= 1, got 0"):
         ReachConfig(max_seeds=0).validate("controller.reach")
+
+
+@pytest.mark.parametrize(
+    "bin_name, p_xy, lifts",
+    [("bin_E", (-0.12, 0.0), True), ("bin_H", (0.0, 0.0), False), ("bin_K", (0.0, 0.0), False)],
+)
+def test_the_torso_lifts_only_for_the_rows_above_the_shoulders(model, bin_name, p_xy, lifts):
+    size = (0.06, 0.13, 0.04)
+    centroid = item_on_floor(bin_name, p_xy, size)
+    q0 = nominal_positions(model.plant, model.humanoid, STANCE)
+    X_WBase = RigidTransform(RollPitchYaw(0, 0, STANCE[2]), [STANCE[0], STANCE[1], 0.0])
+    grasp = decide_grasp(box_points(centroid, size), centroid, X_WShelf, bin_name, X_WBase)
+    place = place_tool_position_W([1.0, -0.6, 0.7], [0.3, 0.4, 0.12], grasp)
+    plan = plan_reach(model, q0, grasp, place)
+    squat = model.joint_index(SQUAT_JOINT)
+    lifted_m = max(q[squat] for q in (plan.q_pregrasp, *plan.q_approach, plan.q_grasp))
+    # Deep in bin_E (floor at 1.33 m) the hand needs the lift; in rows G-L standing tall (0) is
+    # the highest the torso goes.
+    assert (lifted_m > 0.01) == lifts, lifted_m
+    assert lifted_m <= SQUAT_RANGE_M[1] + 1e-6
