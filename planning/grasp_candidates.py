@@ -29,10 +29,15 @@ from shelfpick.models.humanoid import (
     FINGER_LENGTH_M,
     FINGER_PAD_THICKNESS_M,
     FINGER_PAD_WIDTH_M,
-    GRIPPER_OPEN_M,
     PALM_SIZE_M,
 )
 from shelfpick.models.shelf import bin_inner_box_W, bin_opening_y_range_Bin
+from shelfpick.planning.finger_room import (
+    FingerMargins,
+    HandPoint,
+    max_inner_distance_m,
+    place_fingers,
+)
 from shelfpick.planning.grasp import (
     FOREARM_RADIUS_M,
     PALM_NEAR_M,
@@ -201,74 +206,28 @@ class _BinFrame:
         ]
 
 
-def max_inner_distance_m(
-    center_xy: np.ndarray,
-    direction_xy: np.ndarray,
-    perpendicular_xy: np.ndarray,
-    pad_half_extent_m: float,
-    walls: list[tuple[np.ndarray, float]],
-) -> float:
-    """How far from ``center_xy`` along ``direction_xy`` a finger's inner face may be, with the
-    finger (``FINGER_PAD_THICKNESS_M`` thick, ``pad_half_extent_m`` either side along
-    ``perpendicular_xy``) inside every wall half-plane ``n . p <= b``."""
-    limit = np.inf
-    for normal, offset in walls:
-        along = float(normal @ direction_xy)
-        if along <= 1e-9:
-            continue
-        spread = pad_half_extent_m * abs(float(normal @ perpendicular_xy))
-        reach = float(normal @ center_xy) + spread
-        limit = min(limit, (offset - reach) / along - FINGER_PAD_THICKNESS_M)
-    return limit
+def _margins(grasp_config: GraspConfig, config: "GraspCandidatesConfig") -> FingerMargins:
+    return FingerMargins(grasp_config.finger_gap_margin_m, config.min_finger_margin_m,
+                         config.wall_clearance_m)
 
 
-def finger_placement(
-    half_width_m: float,
-    limits_m: tuple[float, float],
-    grasp_config: GraspConfig,
-    config: GraspCandidatesConfig,
-) -> tuple[float, float] | str:
-    """Returns ``(opening per finger, tool shift along the closing axis)`` for an item
-    ``2 * half_width_m`` wide whose inner finger faces may be at most ``limits_m`` (+ side, -
-    side) from its center; or why no placement fits."""
-    wanted = half_width_m + grasp_config.finger_gap_margin_m
-    least = half_width_m + config.min_finger_margin_m
-    d_plus, d_minus = (min(wanted, limit) for limit in limits_m)
-    if min(d_plus, d_minus) < least:
-        side = "+" if d_plus < least else "-"
-        gap = min(limits_m) - half_width_m + FINGER_PAD_THICKNESS_M + config.wall_clearance_m
-        needed = FINGER_PAD_THICKNESS_M + config.min_finger_margin_m + config.wall_clearance_m
-        return (
-            f"no room for a finger between the item and the wall on its {side} side "
-            f"({gap * 1000:.0f} mm, a finger needs {needed * 1000:.0f} mm)"
-        )
-    opening_m = (d_plus + d_minus) / 2
-    if opening_m > GRIPPER_OPEN_M:
-        if half_width_m + config.min_finger_margin_m > GRIPPER_OPEN_M:
-            return (
-                f"the target is {2 * half_width_m:.3f} m wide along the closing axis; the open "
-                f"gripper spans {2 * GRIPPER_OPEN_M:.3f} m"
-            )
-        excess = opening_m - GRIPPER_OPEN_M
-        d_plus, d_minus = d_plus - excess, d_minus - excess
-        opening_m = GRIPPER_OPEN_M
-    return float(opening_m), float((d_plus - d_minus) / 2)
+def _front_hand_points(pitch_rad: float) -> list[HandPoint]:
+    """The palm's corners and the wrist behind a front pinch's tool, pitched ``pitch_rad``."""
+    horizontal = float(np.cos(pitch_rad))
+    palm_back_m = PALM_NEAR_M + PALM_SIZE_M[2] / 2
+    return [
+        HandPoint(lateral, (palm_back_m + depth) * horizontal)
+        for lateral in (PALM_SIZE_M[1] / 2, -PALM_SIZE_M[1] / 2)
+        for depth in (PALM_SIZE_M[2] / 2, -PALM_SIZE_M[2] / 2)
+    ] + [HandPoint(0.0, WRIST_TO_TOOL_M * horizontal, WRIST_RADIUS_M)]
 
 
-def _place_fingers(
-    p_Bin: np.ndarray, closing_Bin: np.ndarray, across_Bin: np.ndarray, pad_half_extent_m: float,
-    width_m: float, walls: list[tuple[np.ndarray, float]], grasp_config: GraspConfig,
-    config: GraspCandidatesConfig,
-) -> tuple[float, float] | str:
-    """:func:`finger_placement` for an item ``width_m`` wide centered at ``p_Bin``, with each
-    finger's room to the walls on either side along ``closing_Bin`` (a pad reaching
-    ``pad_half_extent_m`` along ``across_Bin``)."""
-    limits = tuple(
-        max_inner_distance_m(p_Bin[:2], sign * closing_Bin[:2], across_Bin[:2],
-                             pad_half_extent_m, walls)
-        for sign in (1.0, -1.0)
-    )
-    return finger_placement(width_m / 2, limits, grasp_config, config)
+# A top pinch's palm, straight above the fingers: its corners across the closing axis.
+_TOP_HAND_POINTS = [
+    HandPoint(lateral, across)
+    for lateral in (PALM_SIZE_M[1] / 2, -PALM_SIZE_M[1] / 2)
+    for across in (PALM_SIZE_M[0] / 2, -PALM_SIZE_M[0] / 2)
+]
 
 
 def _extent_along(corners: np.ndarray, direction: np.ndarray) -> float:
@@ -354,8 +313,9 @@ def _front_candidate(
     p_line = center + depth * toward_opening
     p_line[2] = tool_z
     walls = frame.walls_2d(config.wall_clearance_m)
-    placement = _place_fingers(p_line, closing_Bin, approach_Bin, FINGER_LENGTH_M / 2, width,
-                               walls, grasp_config, config)
+    placement = place_fingers(p_line[:2], closing_Bin[:2], approach_Bin[:2], FINGER_LENGTH_M / 2,
+                              width, walls, _margins(grasp_config, config),
+                              _front_hand_points(pitch))
     if isinstance(placement, str):
         return None, placement, 0, yaw_deg
     opening, shift = placement
@@ -447,8 +407,9 @@ def _top_candidate(
                                      walls)
         if reach + FINGER_PAD_THICKNESS_M < hand_half_m:
             return None, "the hand does not fit between the item's center and a wall", 0
-    placement = _place_fingers(center, closing_Bin, perpendicular, FINGER_PAD_WIDTH_M / 2, width,
-                               walls, grasp_config, config)
+    placement = place_fingers(center[:2], closing_Bin[:2], perpendicular[:2],
+                              FINGER_PAD_WIDTH_M / 2, width, walls, _margins(grasp_config, config),
+                              _TOP_HAND_POINTS)
     if isinstance(placement, str):
         return None, placement, 0
     opening, shift = placement
@@ -592,8 +553,6 @@ __all__ = [
     "TOP",
     "TargetBox",
     "box_from_points",
-    "finger_placement",
     "grasp_candidates",
     "horizontal_axes_Bin",
-    "max_inner_distance_m",
 ]

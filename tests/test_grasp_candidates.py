@@ -1,5 +1,5 @@
-"""Tests of the grasp candidates on a fitted model: finger placement by the walls, front and top
-pinches, a neighbour blocking a candidate, rotated items, and the plan trying them in order."""
+"""Tests of the grasp candidates on a fitted model: front and top pinches, a neighbour blocking
+a candidate, rotated items, the palm by a wall, and the plan trying them in order."""
 
 import numpy as np
 import pytest
@@ -14,10 +14,8 @@ from shelfpick.planning.grasp_candidates import (
     GraspCandidatesConfig,
     TargetBox,
     box_from_points,
-    finger_placement,
     grasp_candidates,
     horizontal_axes_Bin,
-    max_inner_distance_m,
 )
 
 X_WShelf = RigidTransform()
@@ -40,35 +38,6 @@ def item_on_floor(p_xy_Bin, size_m, yaw_rad=0.0) -> TargetBox:
 
 def usable(candidates):
     return [c for c in candidates if not c.refused]
-
-
-def test_finger_placement_takes_the_margin_from_the_wall_side():
-    config, grasp = GraspCandidatesConfig(), GraspConfig()
-    free = finger_placement(0.03, (np.inf, np.inf), grasp, config)
-    assert free == pytest.approx((0.03 + grasp.finger_gap_margin_m, 0.0))
-    # 8 mm of room on the + side: that finger gets 8 mm, the tool shifts toward -.
-    opening, shift = finger_placement(0.03, (0.038, np.inf), grasp, config)
-    assert opening == pytest.approx((0.038 + 0.05) / 2)
-    assert shift == pytest.approx((0.038 - 0.05) / 2)
-    assert shift < 0
-    flush = finger_placement(0.03, (0.031, np.inf), grasp, config)
-    assert isinstance(flush, str) and "no room for a finger" in flush and "+ side" in flush
-    too_wide = finger_placement(0.105, (np.inf, np.inf), grasp, config)
-    assert isinstance(too_wide, str) and "0.210 m wide" in too_wide
-
-
-def test_max_inner_distance_counts_the_pad_thickness_and_its_extent():
-    walls = [(np.array([0.0, 1.0]), 0.10)]
-    straight = max_inner_distance_m(np.zeros(2), np.array([0.0, 1.0]), np.array([1.0, 0.0]),
-                                    0.04, walls)
-    assert straight == pytest.approx(0.10 - FINGER_PAD_THICKNESS_M)
-    # A finger turned 30 deg reaches the wall with its corner first.
-    c = np.array([np.sin(np.pi / 6), np.cos(np.pi / 6)])
-    p = np.array([c[1], -c[0]])
-    turned = max_inner_distance_m(np.zeros(2), c, p, 0.04, walls)
-    assert turned == pytest.approx((0.10 - 0.04 * abs(p[1])) / c[1] - FINGER_PAD_THICKNESS_M)
-    away = max_inner_distance_m(np.zeros(2), np.array([0.0, -1.0]), p, 0.04, walls)
-    assert away == np.inf
 
 
 def test_an_item_in_the_middle_gets_a_front_pinch_across_the_width_first():

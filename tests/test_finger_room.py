@@ -1,0 +1,82 @@
+"""Tests of where the open hand fits in a bin: the fingers' room to the walls, the palm and the
+wrist inside them."""
+
+import numpy as np
+import pytest
+
+from shelfpick.models.humanoid import FINGER_PAD_THICKNESS_M
+from shelfpick.planning.finger_room import (
+    FingerMargins,
+    HandPoint,
+    finger_placement,
+    hand_shift_range,
+    max_inner_distance_m,
+    place_fingers,
+)
+
+MARGINS = FingerMargins(gap_m=0.02, least_m=0.004, wall_clearance_m=0.004)
+# A bin 0.30 m wide (y within +-0.15) and 0.40 m deep (the back wall at x = -0.20).
+WALLS = [(np.array([0.0, 1.0]), 0.15), (np.array([0.0, -1.0]), 0.15), (np.array([1.0, 0.0]), 0.20)]
+CLOSING, APPROACH = np.array([0.0, 1.0]), np.array([-1.0, 0.0])
+PALM = [HandPoint(lateral, back) for lateral in (0.07, -0.07) for back in (0.03, 0.07)]
+
+
+def test_finger_placement_takes_the_margin_from_the_wall_side():
+    free = finger_placement(0.03, (np.inf, np.inf), MARGINS)
+    assert free == pytest.approx((0.05, 0.0))
+    # 8 mm of room on the + side: that finger gets 8 mm, the tool shifts toward -.
+    opening, shift = finger_placement(0.03, (0.038, np.inf), MARGINS)
+    assert opening == pytest.approx((0.038 + 0.05) / 2)
+    assert shift == pytest.approx((0.038 - 0.05) / 2)
+    flush = finger_placement(0.03, (0.031, np.inf), MARGINS)
+    assert isinstance(flush, str) and "no room for a finger" in flush and "+ side" in flush
+    too_wide = finger_placement(0.105, (np.inf, np.inf), MARGINS)
+    assert isinstance(too_wide, str) and "0.210 m wide" in too_wide
+
+
+def test_max_inner_distance_counts_the_pad_thickness_and_its_extent():
+    walls = [(np.array([0.0, 1.0]), 0.10)]
+    straight = max_inner_distance_m(np.zeros(2), np.array([0.0, 1.0]), np.array([1.0, 0.0]),
+                                    0.04, walls)
+    assert straight == pytest.approx(0.10 - FINGER_PAD_THICKNESS_M)
+    # A finger turned 30 deg reaches the wall with its corner first.
+    c = np.array([np.sin(np.pi / 6), np.cos(np.pi / 6)])
+    p = np.array([c[1], -c[0]])
+    turned = max_inner_distance_m(np.zeros(2), c, p, 0.04, walls)
+    assert turned == pytest.approx((0.10 - 0.04 * abs(p[1])) / c[1] - FINGER_PAD_THICKNESS_M)
+    away = max_inner_distance_m(np.zeros(2), np.array([0.0, -1.0]), p, 0.04, walls)
+    assert away == np.inf
+
+
+def test_the_palm_bounds_the_tool_shift_by_the_walls():
+    low, high = hand_shift_range(np.zeros(2), CLOSING, APPROACH, PALM, WALLS)
+    assert (low, high) == pytest.approx((-0.08, 0.08))
+    # A wrist sphere 10 mm in radius on the tool's axis takes 10 mm more from neither side.
+    wrist = [HandPoint(0.0, 0.10, 0.01)]
+    assert hand_shift_range(np.zeros(2), CLOSING, APPROACH, wrist, WALLS) == pytest.approx(
+        (-0.14, 0.14)
+    )
+    # A hand turned 30 deg: its palm's far corner swings toward the + wall.
+    c = np.array([np.sin(np.pi / 6), np.cos(np.pi / 6)])
+    a = np.array([-c[1], c[0]])  # the approach, perpendicular to the closing axis
+    low_t, high_t = hand_shift_range(np.zeros(2), c, a, PALM, WALLS)
+    corner_y = max(lateral * c[1] - back * a[1] for lateral in (0.07, -0.07)
+                   for back in (0.03, 0.07))
+    assert high_t == pytest.approx((0.15 - corner_y) / c[1])
+    narrow = [(np.array([0.0, 1.0]), 0.05), (np.array([0.0, -1.0]), 0.05)]
+    refusal = hand_shift_range(np.zeros(2), CLOSING, APPROACH, PALM, narrow)
+    assert isinstance(refusal, str) and "does not fit between the walls" in refusal
+
+
+def test_a_small_item_by_a_wall_moves_the_tool_off_the_wall_for_the_palm():
+    # A 40 mm item 60 mm from the + wall: the fingers fit (each wants 20 mm past the item), but
+    # the 0.14 m palm centered on the item would reach 10 mm past the wall.
+    p = np.array([0.0, 0.09])
+    opening, shift = place_fingers(p, CLOSING, APPROACH, 0.04, 0.04, WALLS, MARGINS, PALM)
+    assert opening == pytest.approx(0.04)
+    assert shift == pytest.approx(-0.01)
+    assert p[1] + shift + 0.07 == pytest.approx(0.15)
+    # 40 mm from the wall the shift would press the - finger onto the item.
+    crowded = place_fingers(np.array([0.0, 0.11]), CLOSING, APPROACH, 0.04, 0.04, WALLS,
+                            MARGINS, PALM)
+    assert crowded == "no room for the palm beside the wall with the fingers around the item"
