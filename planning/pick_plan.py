@@ -40,8 +40,8 @@ from shelfpick.planning.reach import (
     ReachPlan,
     ReachPlanError,
     build_planning_model,
-    plan_reach,
 )
+from shelfpick.planning.reach_plan import plan_reach
 
 # Candidates on the segment's box the reach IK tries, when the fitted model has none feasible.
 SEGMENT_IK_CANDIDATES = 2

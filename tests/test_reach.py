@@ -22,9 +22,9 @@ from shelfpick.planning.reach import (
     build_planning_model,
     free_joint_bounds,
     motion_cost_weights,
-    plan_reach,
     solve_tool_pose,
 )
+from shelfpick.planning.reach_plan import plan_reach
 
 X_WShelf = RigidTransform()
 STANCE = (1.15, 0.0, np.pi)
@@ -161,7 +161,9 @@ def test_reach_config_errors_name_the_prefix_the_field_and_the_value():
     "bin_name, p_xy, lifts",
     [("bin_E", (-0.12, 0.0), True), ("bin_H", (0.0, 0.0), False), ("bin_K", (0.0, 0.0), False)],
 )
-def test_the_torso_lifts_only_for_the_rows_above_the_shoulders(model, bin_name, p_xy, lifts):
+def test_the_torso_lifts_only_above_the_shoulders_and_before_the_hand_enters(
+    model, bin_name, p_xy, lifts
+):
     size = (0.06, 0.13, 0.04)
     centroid = item_on_floor(bin_name, p_xy, size)
     q0 = nominal_positions(model.plant, model.humanoid, STANCE)
@@ -175,3 +177,7 @@ def test_the_torso_lifts_only_for_the_rows_above_the_shoulders(model, bin_name, 
     # the highest the torso goes.
     assert (lifted_m > 0.01) == lifts, lifted_m
     assert lifted_m <= SQUAT_RANGE_M[1] + 1e-6
+    # The torso is where the posture above the grasp needs it before the hand enters the bin.
+    inside_m = plan.q_approach[-1][squat]
+    for q in (plan.q_pregrasp, *plan.q_approach):
+        assert q[squat] == pytest.approx(inside_m, abs=0.011)
