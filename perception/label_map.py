@@ -14,7 +14,7 @@ observed, and the mask tells them apart as OctoMap does by whether the node exis
 allocated with ``np.zeros``, whose pages the OS maps lazily, so the resident memory grows with
 what the sensor touched (the bin floor touches every page of the log-odds and hit counts; the miss
 shift is never written without carving). The hit integration also keeps a (V,) int32 scratch
-(:meth:`LabelOccupancyMap.voxel_scratch`), allocated at the first hit and likewise resident only
+(:meth:`LabelOccupancyMap.voxel_slots`), allocated at the first hit and likewise resident only
 where points fell, and per-frame output buffers (:meth:`LabelOccupancyMap.hit_buffers`). Float16
 or int8 log-odds were not taken: at 3.5 float16 rounds by 2e-3 per update, so the rule would
 drift, and the map's values would change. Sparse blocks were not tried. 40 labels at 1 mm (over 5
@@ -122,6 +122,7 @@ class LabelOccupancyMap:
         self.miss_count = np.zeros(num_voxels, dtype=np.uint16)
         self.observed = np.zeros(num_voxels, dtype=bool)
         self._voxel_scratch = None
+        self._slot_base = 0
         self._hit_buffers = None
         self.frames_integrated = 0
 
@@ -189,6 +190,7 @@ class LabelOccupancyMap:
             setattr(other, name, array.copy())
         other._has_misses = self._has_misses
         other._voxel_scratch = None
+        other._slot_base = 0
         other._hit_buffers = None
         other.frames_integrated = self.frames_integrated
         return other
@@ -258,15 +260,24 @@ class LabelOccupancyMap:
             np.float32(config.log_odds_min - config.log_odds_max),
         )
 
-    def voxel_scratch(self) -> np.ndarray:
-        """A (V,) int32 array of zeros owned by the map, for kernels that group points by voxel.
+    def voxel_slots(self, capacity: int) -> tuple[np.ndarray, int]:
+        """A (V,) int32 slot scratch owned by the map and its stamp base, for kernels that group
+        a frame's points by voxel.
 
-        Allocated on first use and not saved or copied. A user must leave it all zero. Its pages
-        become resident only where points fell, like the log-odds'.
+        A kernel numbers up to ``capacity`` voxels as slots and writes ``base + slot + 1`` at
+        each; every value ``<= base`` means "no slot in this frame". After the kernel's frame,
+        :meth:`retire_slots` raises the base past its stamps, so that no pass has to clear
+        them. Allocated on first use (and anew when the stamps would overflow int32) and not
+        saved or copied; its pages become resident only where points fell, like the log-odds'.
         """
-        if self._voxel_scratch is None:
+        if self._voxel_scratch is None or self._slot_base + capacity >= np.iinfo(np.int32).max:
             self._voxel_scratch = np.zeros(self.grid.num_voxels, dtype=np.int32)
-        return self._voxel_scratch
+            self._slot_base = 0
+        return self._voxel_scratch, self._slot_base
+
+    def retire_slots(self, num_slots: int) -> None:
+        """Ends a frame's use of :meth:`voxel_slots`, which numbered ``num_slots`` voxels."""
+        self._slot_base += int(num_slots)
 
     def hit_buffers(self, capacity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Output buffers owned by the map for kernels that sum a frame's points by voxel.

@@ -8,7 +8,8 @@ holding points is updated once per frame with the mean probability vector of its
 (one-vs-rest: for label k, "occupied by k" with probability ``p_k``; a target-only map uses the
 target's probability alone). This is one update per voxel, not one per point as OctoMap's
 ``updateNodes`` makes. The pixel-to-voxel pass, the per-voxel sums and the update run as
-compiled loops (:mod:`shelfpick.perception._map_kernels`, numba): from the image to per-voxel
+compiled loops (:mod:`shelfpick.perception._map_kernels`, numba; the carving in
+:mod:`shelfpick.perception._carve_kernel`): from the image to per-voxel
 sums in one pass, the sums float32 in pixel order.
 
 Misses (free-space carving). Projective rather than ray traversal: every voxel center of the clip
@@ -36,7 +37,7 @@ import dataclasses
 
 import numpy as np
 
-from shelfpick.perception import _map_kernels
+from shelfpick.perception import _carve_kernel, _map_kernels
 from shelfpick.perception.camera_model import (
     CameraIntrinsics,
     as_pose_matrix,
@@ -98,20 +99,22 @@ def integrate_frame(
     grid = label_map.grid
     X_BoxC = invert_pose(grid.X_WBox) @ X_WC
 
-    # The hit pass leaves this frame's hit voxels marked in the scratch, for the carving.
-    slot_of_voxel = label_map.voxel_scratch()
-    num_points, hit_voxels, sums, counts = _frame_hit_sums(
-        label_map, depth, probabilities, intrinsics, X_BoxC, slot_of_voxel
-    )
+    # The hit pass leaves this frame's hit voxels stamped in the scratch, for the carving.
+    slot_of_voxel, slot_base = label_map.voxel_slots(depth.size)
+    retired = depth.size  # every stamp a frame may write, unless it gets to know its count
     try:
+        num_points, hit_voxels, sums, counts = _frame_hit_sums(
+            label_map, depth, probabilities, intrinsics, X_BoxC, slot_of_voxel, slot_base
+        )
+        retired = hit_voxels.size
         _apply_mean_probabilities(label_map, hit_voxels, sums, counts)
         update = FrameUpdate(points_in_box=int(num_points), voxels_hit=int(hit_voxels.size))
         if config.carve_free_space:
             update.voxels_carved = _carve_free_space(
-                label_map, depth, intrinsics, X_BoxC, slot_of_voxel
+                label_map, depth, intrinsics, X_BoxC, slot_of_voxel, slot_base
             )
     finally:
-        _map_kernels.release_slots(slot_of_voxel, hit_voxels)
+        label_map.retire_slots(retired)
     label_map.frames_integrated += 1
     return update
 
@@ -141,11 +144,15 @@ def frame_hit_log_odds(
     depth = check_depth_image(depth, intrinsics)
     probabilities = check_probability_image(probabilities, intrinsics, label_map.config.num_labels)
     X_BoxC = invert_pose(label_map.grid.X_WBox) @ as_pose_matrix(X_WC, "X_WC")
-    slot_of_voxel = label_map.voxel_scratch()
-    _, hit_voxels, sums, counts = _frame_hit_sums(
-        label_map, depth, probabilities, intrinsics, X_BoxC, slot_of_voxel
-    )
-    _map_kernels.release_slots(slot_of_voxel, hit_voxels)
+    slot_of_voxel, slot_base = label_map.voxel_slots(depth.size)
+    retired = depth.size
+    try:
+        _, hit_voxels, sums, counts = _frame_hit_sums(
+            label_map, depth, probabilities, intrinsics, X_BoxC, slot_of_voxel, slot_base
+        )
+        retired = hit_voxels.size
+    finally:
+        label_map.retire_slots(retired)
     delta = sums.copy()
     _map_kernels.mean_probability_odds(delta, counts, _PROBABILITY_LOW, _PROBABILITY_HIGH)
     return hit_voxels.copy(), np.log(delta, out=delta)
@@ -217,12 +224,14 @@ def _frame_hit_sums(
     intrinsics: CameraIntrinsics,
     X_BoxC: np.ndarray,
     slot_of_voxel: np.ndarray,
+    slot_base: int,
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """One frame's per-voxel probability sums, from the image in one pass.
 
     Returns:
         ``(returns in the box, hit voxels (U,), sums (U, C), counts (U,))``, the last three
-        views of the map's hit buffers; the hit voxels are left marked in ``slot_of_voxel``.
+        views of the map's hit buffers; the hit voxels are left stamped in ``slot_of_voxel``
+        (above ``slot_base``).
     """
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     probabilities = np.ascontiguousarray(probabilities, dtype=np.float32)
@@ -230,7 +239,8 @@ def _frame_hit_sums(
     label = label_map.labels[0] if label_map.is_target_only else -1
     slot_voxels, slot_counts, sums = label_map.hit_buffers(depth.size)
     num_points, num_slots = _map_kernels.sum_probabilities_by_voxel(
-        depth, *arguments, probabilities, label, slot_of_voxel, slot_voxels, slot_counts, sums
+        depth, *arguments, probabilities, label, slot_of_voxel, slot_base, slot_voxels,
+        slot_counts, sums,
     )
     return num_points, slot_voxels[:num_slots], sums[:num_slots], slot_counts[:num_slots]
 
@@ -251,9 +261,15 @@ def _integrate_hits(
     voxel_keys = np.asarray(voxel_keys, dtype=np.int64)
     row_indices = np.asarray(row_indices, dtype=np.int64)
     probability_rows = np.ascontiguousarray(probability_rows, dtype=np.float32)
-    point_slots, hit_voxels, counts = _map_kernels.group_points_by_voxel(
-        voxel_keys, label_map.voxel_scratch()
-    )
+    slot_of_voxel, slot_base = label_map.voxel_slots(voxel_keys.size)
+    retired = voxel_keys.size
+    try:
+        point_slots, hit_voxels, counts = _map_kernels.group_points_by_voxel(
+            voxel_keys, slot_of_voxel, slot_base
+        )
+        retired = hit_voxels.size
+    finally:
+        label_map.retire_slots(retired)
     if label_map.is_target_only:
         sums = _map_kernels.sum_label_probability(
             point_slots, row_indices, probability_rows, label_map.labels[0], hit_voxels.size
@@ -296,10 +312,11 @@ def _carve_free_space(
     intrinsics: CameraIntrinsics,
     X_BoxC: np.ndarray,
     slot_of_voxel: np.ndarray,
+    slot_base: int,
 ) -> int:
     """Carves the voxels seen in front of a return (the projective pass); returns their count.
 
-    ``slot_of_voxel`` is nonzero at this frame's hit voxels, which are not carved.
+    ``slot_of_voxel`` is above ``slot_base`` at this frame's hit voxels, which are not carved.
     """
     config = label_map.config
     grid = label_map.grid
@@ -311,7 +328,7 @@ def _carve_free_space(
     # A return as valid_depth_mask says: finite, > min_depth_m and <= max_depth_m in float32.
     depth_limits = np.array([max(config.min_depth_m, 0.0), config.max_depth_m], dtype=np.float32)
     return int(
-        _map_kernels.carve_free_voxels(
+        _carve_kernel.carve_free_voxels(
             _voxel_center_terms_C(grid, invert_pose(X_BoxC)),
             camera,
             np.array([intrinsics.width, intrinsics.height], dtype=np.int64),
@@ -319,6 +336,7 @@ def _carve_free_space(
             depth_limits,
             np.float32(config.carve_margin_voxels * grid.voxel_size_m),
             slot_of_voxel,
+            slot_base,
             miss_shift,
             log_odds_miss,
             shift_floor,

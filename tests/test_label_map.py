@@ -171,6 +171,22 @@ def test_hit_buffers_are_reused_and_grow_on_demand():
     assert label_map.copy().hit_buffers(4)[2] is not label_map.hit_buffers(4)[2]
 
 
+def test_slot_stamps_advance_and_start_over_before_they_overflow():
+    label_map = small_map(num_labels=3)
+    scratch, base = label_map.voxel_slots(10)
+    assert base == 0 and scratch.dtype == np.int32 and not scratch.any()
+    scratch[:4] = np.arange(1, 5)
+    label_map.retire_slots(4)
+    again, base = label_map.voxel_slots(10)
+    assert again is scratch and base == 4
+    # A frame that could stamp past int32 gets a fresh scratch and base 0.
+    label_map.retire_slots(np.iinfo(np.int32).max - 20)
+    fresh, base = label_map.voxel_slots(30)
+    assert base == 0 and fresh is not scratch and not fresh.any()
+    # Not copied.
+    assert label_map.copy().voxel_slots(1)[0] is not fresh
+
+
 def test_label_is_argmax_above_zero_else_no_label():
     label_map = small_map(num_labels=3)
     label_map.add_hit_log_odds(np.array([0, 1, 2]), np.array(

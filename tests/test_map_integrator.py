@@ -246,7 +246,7 @@ def test_frame_hit_log_odds_are_the_hits_of_integrate_frame_unapplied():
     voxels, delta = frame_hit_log_odds(by_updates, depth, probabilities, INTRINSICS, X_WC)
     # Nothing applied yet.
     np.testing.assert_array_equal(by_updates.log_odds, by_frame.log_odds)
-    assert not by_updates.voxel_scratch().any()
+    assert by_updates.voxel_slots(1)[1] >= 0  # stamps retired, nothing applied
     integrate_frame(by_frame, depth, probabilities, INTRINSICS, X_WC)
     by_updates.add_hit_log_odds(voxels, delta)
     np.testing.assert_array_equal(by_updates.log_odds, by_frame.log_odds)

@@ -77,7 +77,7 @@ def numpy_pixels_to_voxels(label_map, depth, X_BoxC):
     return pixel_indices, keys
 
 
-def frame_sums(label_map, depth, probabilities, X_WC, label=-1):
+def frame_sums(label_map, depth, probabilities, X_WC, label=-1, scratch=None, slot_base=0):
     """The one-pass kernel's outputs for a frame: (num_points, voxels, counts, sums, scratch)."""
     arguments = _voxelization_arguments(
         label_map, INTRINSICS, invert_pose(label_map.grid.X_WBox) @ X_WC
@@ -86,11 +86,31 @@ def frame_sums(label_map, depth, probabilities, X_WC, label=-1):
     voxels = np.full(capacity, -7, dtype=np.int64)
     counts = np.full(capacity, -7, dtype=np.int32)
     sums = np.full((capacity, 1 if label >= 0 else probabilities.shape[2]), -7.0, np.float32)
-    scratch = np.zeros(label_map.grid.num_voxels, dtype=np.int32)
+    if scratch is None:
+        scratch = np.zeros(label_map.grid.num_voxels, dtype=np.int32)
     num_points, num_slots = _map_kernels.sum_probabilities_by_voxel(
-        depth, *arguments, probabilities, label, scratch, voxels, counts, sums
+        depth, *arguments, probabilities, label, scratch, slot_base, voxels, counts, sums
     )
     return num_points, voxels[:num_slots], counts[:num_slots], sums[:num_slots], scratch
+
+
+def reference_frame_sums(label_map, depth, probabilities, X_WC):
+    """The same outputs from the numpy voxelization and plain numpy sums in pixel order."""
+    pixels, keys = numpy_pixels_to_voxels(
+        label_map, depth, invert_pose(label_map.grid.X_WBox) @ X_WC
+    )
+    voxels, first = np.unique(keys, return_index=True)
+    order = np.argsort(first, kind="stable")
+    voxels = voxels[order]
+    rows = probabilities.reshape(-1, probabilities.shape[2])[pixels]
+    sums = np.zeros((voxels.size, rows.shape[1]), dtype=np.float32)
+    counts = np.zeros(voxels.size, dtype=np.int32)
+    slot_of = {int(voxel): slot for slot, voxel in enumerate(voxels)}
+    for key, row in zip(keys, rows, strict=True):
+        slot = slot_of[int(key)]
+        sums[slot] += row  # float32, in pixel order
+        counts[slot] += 1
+    return keys.size, voxels, counts, sums
 
 
 def test_one_pass_sums_match_the_numpy_voxelization_exactly():
@@ -102,7 +122,7 @@ def test_one_pass_sums_match_the_numpy_voxelization_exactly():
         # The frame straddles the box: some pixels in, many out.
         assert 100 < expected_keys.size < 0.9 * depth.size
         slots, expected_voxels, expected_counts = _map_kernels.group_points_by_voxel(
-            expected_keys, np.zeros(label_map.grid.num_voxels, dtype=np.int32)
+            expected_keys, np.zeros(label_map.grid.num_voxels, dtype=np.int32), 0
         )
         rows = probabilities.reshape(-1, 4)
         expected_sums = _map_kernels.sum_probability_rows(
@@ -118,10 +138,69 @@ def test_one_pass_sums_match_the_numpy_voxelization_exactly():
         # One label: that label's column, summed in the same order.
         _, _, _, label_sums, _ = frame_sums(label_map, depth, probabilities, X_WC, label=3)
         np.testing.assert_array_equal(label_sums[:, 0], expected_sums[:, 3])
-        # The slots stay marked (slot + 1) until released.
+        # The slots stay stamped (base + slot + 1); nothing else is written.
         np.testing.assert_array_equal(scratch[voxels], np.arange(1, voxels.size + 1))
-        _map_kernels.release_slots(scratch, voxels)
+        assert np.count_nonzero(scratch) == voxels.size
+
+
+@pytest.mark.parametrize("num_labels", [1, 4, 8, 13, 40])
+def test_vector_sums_match_plain_numpy_sums_to_the_bit(num_labels):
+    # Label counts below, at and between multiples of the 8-lane adds.
+    label_map = LabelOccupancyMap(
+        rotated_box_map().grid.X_WBox, [0.2, 0.15, 0.1],
+        LabelMapConfig(voxel_size_m=0.005, num_labels=num_labels),
+    )
+    rng = np.random.default_rng(num_labels)
+    for seed in range(2):
+        depth, _, X_WC = random_frame(seed)
+        probabilities = rng.random((30, 40, num_labels), dtype=np.float32)
+        expected = reference_frame_sums(label_map, depth, probabilities, X_WC)
+        num_points, voxels, counts, sums, _ = frame_sums(label_map, depth, probabilities, X_WC)
+        assert num_points == expected[0] > 100
+        np.testing.assert_array_equal(voxels, expected[1])
+        np.testing.assert_array_equal(counts, expected[2])
+        np.testing.assert_array_equal(sums.view(np.uint32), expected[3].view(np.uint32))
+
+
+def test_sums_of_an_empty_frame_an_outside_frame_and_a_crowded_voxel():
+    label_map = rotated_box_map()
+    _, probabilities, X_WC = random_frame(0)
+    # No return at all, and every return behind the box (1 m ahead, 0.1 m deep).
+    for depth in (np.full((30, 40), np.nan, np.float32), np.full((30, 40), 3.0, np.float32)):
+        num_points, voxels, counts, sums, scratch = frame_sums(
+            label_map, depth, probabilities, X_WC
+        )
+        assert num_points == 0 and voxels.size == counts.size == sums.shape[0] == 0
         assert not scratch.any()
+    # The camera (at the origin, looking along +z) 4 cm from a box of one 1 cm voxel, which
+    # fills the view: every pixel in that voxel.
+    X_WBox = np.eye(4)
+    X_WBox[2, 3] = 0.04
+    one_voxel = LabelOccupancyMap(
+        X_WBox, [0.01, 0.01, 0.01], LabelMapConfig(voxel_size_m=0.01, num_labels=4)
+    )
+    depth = np.full((30, 40), 0.04, np.float32)
+    X_WC = np.eye(4)
+    num_points, voxels, counts, sums, _ = frame_sums(one_voxel, depth, probabilities, X_WC)
+    assert num_points == depth.size and voxels.tolist() == [0] and counts.tolist() == [1200]
+    expected = np.zeros(4, dtype=np.float32)
+    for row in probabilities.reshape(-1, 4):
+        expected += row
+    np.testing.assert_array_equal(sums[0], expected)
+
+
+def test_stamps_of_an_earlier_frame_are_not_slots():
+    label_map = rotated_box_map()
+    depth, probabilities, X_WC = random_frame(1)
+    fresh = frame_sums(label_map, depth, probabilities, X_WC)
+    # The scratch as an earlier frame with 5000 slots left it (stamps up to 5000, base 5000).
+    scratch = np.random.default_rng(2).integers(
+        0, 5001, label_map.grid.num_voxels
+    ).astype(np.int32)
+    stamped = frame_sums(label_map, depth, probabilities, X_WC, scratch=scratch, slot_base=5000)
+    for fresh_output, stamped_output in zip(fresh[:4], stamped[:4], strict=True):
+        np.testing.assert_array_equal(fresh_output, stamped_output)
+    np.testing.assert_array_equal(scratch[stamped[1]], 5000 + np.arange(1, stamped[1].size + 1))
 
 
 def test_one_pass_sums_honor_the_depth_range():
@@ -138,14 +217,15 @@ def test_one_pass_sums_honor_the_depth_range():
 
 
 def test_group_points_by_voxel_numbers_voxels_by_first_point():
-    scratch = np.zeros(10, dtype=np.int32)
+    # Stale stamps (<= the base 3) are not slots.
+    scratch = np.array([0, 3, 1, 0, 2, 3, 0, 1, 0, 0], dtype=np.int32)
     slots, voxels, counts = _map_kernels.group_points_by_voxel(
-        np.array([5, 2, 5, 7, 2, 5], dtype=np.int64), scratch
+        np.array([5, 2, 5, 7, 2, 5], dtype=np.int64), scratch, 3
     )
     np.testing.assert_array_equal(slots, [0, 1, 0, 2, 1, 0])
     np.testing.assert_array_equal(voxels, [5, 2, 7])
     np.testing.assert_array_equal(counts, [3, 2, 1])
-    assert not scratch.any()
+    np.testing.assert_array_equal(scratch[[5, 2, 7]], [4, 5, 6])
 
 
 def test_sums_run_in_point_order_as_the_sparse_product_did():
@@ -153,7 +233,9 @@ def test_sums_run_in_point_order_as_the_sparse_product_did():
     keys = rng.integers(0, 50, size=400).astype(np.int64)
     rows = rng.permutation(1000)[:400].astype(np.int64)
     probability_rows = rng.random((1000, 6)).astype(np.float32)
-    slots, voxels, counts = _map_kernels.group_points_by_voxel(keys, np.zeros(50, dtype=np.int32))
+    slots, voxels, counts = _map_kernels.group_points_by_voxel(
+        keys, np.zeros(50, dtype=np.int32), 0
+    )
     sums = _map_kernels.sum_probability_rows(slots, rows, probability_rows, voxels.size)
     order = np.argsort(slots, kind="stable")
     selector = scipy.sparse.csr_array(
@@ -284,9 +366,10 @@ def test_carving_matches_the_numpy_pass_exactly(config):
         expected.add_miss(free)
         counts = expected.miss_count
         np.add(counts, 1, out=counts, where=free & (counts < 65535))
-        scratch = np.zeros(grid.num_voxels, dtype=np.int32)
-        scratch[hit_voxels] = 1
-        carved = _carve_free_space(label_map, depth, INTRINSICS, X_BoxC, scratch)
+        # Stamps above the base 7 mark this frame's hit voxels; 1..7 are stale.
+        scratch = rng.integers(0, 8, grid.num_voxels).astype(np.int32)
+        scratch[hit_voxels] = 8
+        carved = _carve_free_space(label_map, depth, INTRINSICS, X_BoxC, scratch, 7)
         assert carved == np.count_nonzero(free)
         np.testing.assert_array_equal(label_map.log_odds, expected.log_odds)
         np.testing.assert_array_equal(label_map.miss_count, expected.miss_count)
@@ -319,8 +402,9 @@ def refuse(self):
 caching._CacheLocator.ensure_cache_path = refuse
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    import kernels
-kernels.compile_kernels()
+    import kernels  # and the carving and support modules
+
+    kernels.compile_kernels()
 print(sum("cannot cache" in str(warning.message) for warning in caught))
 """
 
@@ -338,6 +422,7 @@ def test_an_unwritable_disk_cache_only_warns(tmp_path):
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
-    # One warning per kernel, and the kernels ran (compiled in memory).
-    assert int(result.stdout.strip().splitlines()[-1]) == 11
+    # One warning per kernel (9 of the hits, 1 shared, 2 of the carving), and the kernels ran
+    # (compiled in memory).
+    assert int(result.stdout.strip().splitlines()[-1]) == 12
     assert not list(tmp_path.glob("**/*.nbi"))
