@@ -159,9 +159,12 @@ def test_fingers_closing_on_nothing_is_grasp_failed(planned):
     memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
     assert memory.mode == PickMode.GRASP, memory.failure_detail
     assert memory.arm == "right"  # bin_I is on the robot's right
-    alone.set_fingers("right", 0.001)  # the robot feels its fingers fully closed
-    memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 20.0)
+    # The robot feels its fingers fully closed, on either arm the next candidate may use.
+    alone.set_fingers("right", 0.001)
+    alone.set_fingers("left", 0.001)
+    memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 30.0)
     assert memory.failure_reason == GRASP_FAILED
+    assert len(memory.grasp_attempts) == 2
 
 
 def test_fingers_closing_while_carrying_is_dropped(planned):
