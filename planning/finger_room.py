@@ -10,7 +10,12 @@ import dataclasses
 
 import numpy as np
 
-from shelfpick.models.humanoid import FINGER_PAD_THICKNESS_M, GRIPPER_OPEN_M
+from shelfpick.models.humanoid import (
+    FINGER_LENGTH_M,
+    FINGER_PAD_THICKNESS_M,
+    FINGER_PAD_WIDTH_M,
+    GRIPPER_OPEN_M,
+)
 
 Walls = list[tuple[np.ndarray, float]]
 
@@ -142,11 +147,78 @@ def place_fingers(
     return opening, shift
 
 
+def pad_contact_m(corners_Tool: np.ndarray) -> tuple[float, float]:
+    """Where the closed pads meet the item's side: ``(least width in m, area in m^2)`` of the
+    overlap of a pad's face with the item's outline seen along the closing axis (the tool's y),
+    from the item's corners in the tool frame (the tool between the pads' middles, x across a
+    pad's width, z along the fingers); ``(0, 0)`` when they do not meet. The least width is the
+    patch's thinnest extent in any direction: a thin strip (a pad grazing an edge, fingertips
+    on a flat item's side) holds the item as a hinge would."""
+    points = np.asarray(corners_Tool, dtype=float)[:, [0, 2]]
+    half_x, half_z = FINGER_PAD_WIDTH_M / 2, FINGER_LENGTH_M / 2
+    polygon = _convex_hull(points)
+    for axis, bound in ((0, half_x), (0, -half_x), (1, half_z), (1, -half_z)):
+        polygon = _clip(polygon, axis, bound)
+        if len(polygon) < 3:
+            return 0.0, 0.0
+    vertices = np.asarray(polygon)
+    x, y = vertices[:, 0], vertices[:, 1]
+    area = 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+    least = np.inf
+    for k in range(len(vertices)):
+        edge = vertices[(k + 1) % len(vertices)] - vertices[k]
+        length = float(np.linalg.norm(edge))
+        if length < 1e-12:
+            continue
+        normal = np.array([-edge[1], edge[0]]) / length
+        least = min(least, float(np.ptp(vertices @ normal)))
+    return (0.0 if not np.isfinite(least) else least), area
+
+
+def _convex_hull(points: np.ndarray) -> list[np.ndarray]:
+    """The 2D convex hull, counter-clockwise (Andrew's monotone chain)."""
+    ordered = sorted(map(tuple, points))
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower, upper = [], []
+    for point in ordered:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], point) <= 0:
+            lower.pop()
+        lower.append(point)
+    for point in reversed(ordered):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], point) <= 0:
+            upper.pop()
+        upper.append(point)
+    return [np.asarray(p) for p in lower[:-1] + upper[:-1]]
+
+
+def _clip(polygon: list[np.ndarray], axis: int, bound: float) -> list[np.ndarray]:
+    """The part of a convex polygon on the side of ``p[axis] = bound`` toward 0 (one
+    Sutherland-Hodgman step)."""
+    sign = 1.0 if bound >= 0 else -1.0
+
+    def inside(p):
+        return sign * p[axis] <= sign * bound
+
+    clipped = []
+    for k, current in enumerate(polygon):
+        previous = polygon[k - 1]
+        if inside(current) != inside(previous):
+            t = (bound - previous[axis]) / (current[axis] - previous[axis])
+            clipped.append(previous + t * (current - previous))
+        if inside(current):
+            clipped.append(current)
+    return clipped
+
+
 __all__ = [
     "FingerMargins",
     "HandPoint",
     "finger_placement",
     "hand_shift_range",
     "max_inner_distance_m",
+    "pad_contact_m",
     "place_fingers",
 ]

@@ -36,6 +36,7 @@ from shelfpick.planning.finger_room import (
     FingerMargins,
     HandPoint,
     max_inner_distance_m,
+    pad_contact_m,
     place_fingers,
 )
 from shelfpick.planning.grasp import (
@@ -104,6 +105,9 @@ class GraspCandidatesConfig:
         max_blocked_voxels: More voxels than this inside the fingers refuse the candidate.
         top_fingertip_floor_clearance_m: A top pinch's fingertips stay this far above the floor.
         ceiling_clearance_m: Room kept between the forearm and the bin's ceiling.
+        min_pad_contact_m: Where a pad meets the item's side must be at least this wide in
+            every direction (a strip, as under a top pinch's fingertips on a flat item or on an
+            edge the fingers barely reach, lets the item turn out of the grip).
     """
 
     max_front_yaw_deg: float = 50.0
@@ -119,6 +123,7 @@ class GraspCandidatesConfig:
     max_blocked_voxels: int = 3
     top_fingertip_floor_clearance_m: float = 0.008
     ceiling_clearance_m: float = 0.0
+    min_pad_contact_m: float = 0.01
 
     def validate(self, prefix: str = "GraspCandidatesConfig") -> None:
         """Raises ValueError naming the first bad field and its value."""
@@ -527,6 +532,8 @@ def grasp_candidates(
             score -= config.width_penalty_per_m * decision.item_width_m
         if not refused and blocked > config.max_blocked_voxels:
             refused = f"{blocked} voxels of another item inside the fingers"
+        if not refused and decision is not None:
+            refused = _too_little_contact(box, decision, config)
         for arm, arm_penalty in ((near_arm, 0.0), (far_arm, config.other_arm_penalty)):
             arm_decision = None if decision is None else dataclasses.replace(decision, arm=arm)
             candidates.append(GraspCandidate(
@@ -535,6 +542,20 @@ def grasp_candidates(
             ))
     candidates.sort(key=lambda c: (bool(c.refused), -c.score))
     return candidates
+
+
+def _too_little_contact(box: TargetBox, decision: GraspDecision,
+                        config: GraspCandidatesConfig) -> str:
+    """Why the pads would hold too little of the item's side ("" when enough): a flat item
+    under a top pinch's fingertips, the edge of an item the fingers barely reach."""
+    corners_Tool = decision.X_WToolGrasp.inverse().multiply(box.corners_W().T).T
+    width_m, area_m2 = pad_contact_m(corners_Tool)
+    if width_m < config.min_pad_contact_m:
+        return (
+            f"the pads would touch the item on a strip {width_m * 1000:.0f} mm wide "
+            f"({area_m2 * 1e4:.1f} cm^2; at least {config.min_pad_contact_m * 1000:.0f} mm)"
+        )
+    return ""
 
 
 def box_from_points(points_W: np.ndarray, X_WBin: RigidTransform) -> TargetBox:

@@ -4,13 +4,14 @@ wrist inside them."""
 import numpy as np
 import pytest
 
-from shelfpick.models.humanoid import FINGER_PAD_THICKNESS_M
+from shelfpick.models.humanoid import FINGER_PAD_THICKNESS_M, FINGER_PAD_WIDTH_M
 from shelfpick.planning.finger_room import (
     FingerMargins,
     HandPoint,
     finger_placement,
     hand_shift_range,
     max_inner_distance_m,
+    pad_contact_m,
     place_fingers,
 )
 
@@ -80,3 +81,34 @@ def test_a_small_item_by_a_wall_moves_the_tool_off_the_wall_for_the_palm():
     crowded = place_fingers(np.array([0.0, 0.11]), CLOSING, APPROACH, 0.04, 0.04, WALLS,
                             MARGINS, PALM)
     assert crowded == "no room for the palm beside the wall with the fingers around the item"
+
+
+def test_pad_contact_is_the_overlap_of_the_pad_with_the_items_outline():
+    # A box 60 mm across the pad's width, 30 mm along the fingers, its near edge 25 mm past the
+    # tool along them: the pad (25 mm wide, 80 mm long, centered on the tool) meets it on
+    # 25 x 15 mm.
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = signs * np.array([0.03, 0.02, 0.015]) + np.array([0.0, 0.0, 0.04])
+    width_m, area_m2 = pad_contact_m(corners)
+    assert width_m == pytest.approx(0.015)
+    assert area_m2 == pytest.approx(FINGER_PAD_WIDTH_M * 0.015)
+    assert pad_contact_m(corners + [0.0, 0.0, 0.2]) == (0.0, 0.0)
+
+
+def test_a_pitched_pad_on_a_flat_item_meets_its_whole_thin_side_or_a_sliver_of_it():
+    # A 12 mm thick item 95 mm deep, seen along the closing axis, under a pad pitched 25 deg.
+    pitch = np.deg2rad(25.0)
+    rotation = np.array([[np.cos(pitch), -np.sin(pitch)], [np.sin(pitch), np.cos(pitch)]])
+
+    def corners(center_z):
+        outline = np.array([[x, z] for x in (-0.006, 0.006) for z in (-0.0475, 0.0475)])
+        outline = outline @ rotation.T + [0.0, center_z]
+        return np.array([[p[0], y, p[1]] for p in outline for y in (-0.03, 0.03)])
+
+    # Centered on the pad: the patch is the item's whole 12 mm thickness, a long strip.
+    width_m, area_m2 = pad_contact_m(corners(0.0))
+    assert width_m == pytest.approx(0.012, abs=1e-4)
+    assert area_m2 > 5e-4
+    # The item's far end just reaching the fingertips: a sliver.
+    sliver_m, _ = pad_contact_m(corners(0.082))
+    assert sliver_m < 0.005

@@ -155,3 +155,19 @@ def test_a_voxel_above_the_finger_blocks_the_way_down():
                                obstacle_points_W=X_WBin.multiply(above.T).T)
     same = [c for c in blocked if c.name == top.name][0]
     assert same.blocked_voxels == 3
+
+
+def test_a_flat_item_is_not_pinched_from_above_by_the_fingertips():
+    # The pencils' box lies flat, 12 mm thick: fingertips 8 mm above the floor would hold 4 mm
+    # of its sides.
+    box = item_on_floor((0.0, 0.0), (0.095, 0.215, 0.012), yaw_rad=np.pi / 2)
+    candidates = grasp_candidates(box, X_WShelf, BIN, X_WBase)
+    # Across its 95 mm width (its 215 mm length does not fit the open gripper).
+    tops = [c for c in candidates if c.kind == TOP and "0.215 m wide" not in c.refused]
+    assert tops
+    for top in tops:
+        assert top.refused.startswith("the pads would touch the item on a strip"), top.refused
+    # A 50 mm tall box in the same place keeps its top pinches.
+    tall = item_on_floor((0.0, 0.0), (0.095, 0.215, 0.05), yaw_rad=np.pi / 2)
+    assert any(c.kind == TOP and not c.refused for c in grasp_candidates(tall, X_WShelf, BIN,
+                                                                         X_WBase))
