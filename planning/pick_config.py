@@ -48,7 +48,8 @@ class PickingControllerConfig:
         max_recloses: How many times one grasp closes further before it is judged.
         max_ik_candidates: How many grasp candidates the reach IK tries at most.
         max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
-            backs out and the next candidate is planned.
+            backs out and the next candidate is planned; so too after a carry that left the
+            tote empty without a slip felt (the item never left its bin).
         place_check: After the release, withdraw the arm and look into the tote with the head
             camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
             DONE only when the tote holds something the segmenter labels the target, else it

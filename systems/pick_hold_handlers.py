@@ -15,7 +15,9 @@ What the robot senses is its own finger joints and the head camera:
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
   tote); the release; then the check: the arm withdraws, the head camera looks into the tote, and
   the pick is DONE only when something the segmenter labels the target lies there
-  (``place_failed``, or ``dropped`` after a slip).
+  (``place_failed``, or ``dropped`` after a slip). When nothing at all lies there and no slip
+  was felt, the item most likely never left its bin: the robot goes back and plans the next
+  candidate, within ``max_grasp_attempts``.
 """
 
 import numpy as np
@@ -167,8 +169,25 @@ class HoldAndPlaceHandlers:
             self._set_mode(memory, t, PickMode.DONE)
         elif memory.carry_slip_detail:
             self._fail(memory, t, DROPPED, f"{memory.carry_slip_detail}; {detail}")
+        elif (memory.place_check["object_pixels"] < config.place_check_min_pixels
+              and len(memory.grasp_attempts) < config.max_grasp_attempts):
+            self._grasp_again_after_empty_tote(memory, t, detail)
         else:
             self._fail(memory, t, PLACE_FAILED, detail)
+
+    def _grasp_again_after_empty_tote(self, memory: PickMemory, t: float, detail: str) -> None:
+        """Nothing reached the tote, and the fingers felt no slip: the item most likely never
+        left its bin (a grip on its edge, or on air beside it). Back to where the look-around
+        ended, and plan again without that candidate."""
+        last = memory.grasp_attempts[-1]
+        memory.grasp_attempts = [
+            *memory.grasp_attempts[:-1], {**last, "result": f"{last['result']}; {detail}"}
+        ]
+        memory.log.append((t, f"{detail}; going back to try another grasp"))
+        q_now, _ = self._commanded_q(memory, t)
+        memory.trajectory = self._trajectory(t, [q_now, memory.q_before_reach])
+        memory.replan_after_s = memory.trajectory.end_time()
+        self._set_mode(memory, t, PickMode.PLAN_REACH)
 
     def _start_place_check(self, memory: PickMemory, t: float) -> None:
         """Withdraws the arm to where it was before the reach and aims the head into the tote."""

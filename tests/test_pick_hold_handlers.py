@@ -116,12 +116,35 @@ def carry_to_release(alone: Alone, t_max: float):
 )
 def test_the_place_check_decides_done(dumbbell, pixels, mode, reason):
     points, centroid, fit = dumbbell
-    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit, pixels)
+    # One grasp in all: an empty tote is not tried again.
+    alone = with_fit_and_tote(Alone(no_look_config(max_grasp_attempts=1), points, centroid), fit,
+                              pixels)
     assert carry_to_release(alone, 40.0).mode == PickMode.PLACE
     memory = alone.advance_until({PickMode.DONE, PickMode.FAILED}, 70.0)
     assert memory.mode == mode and memory.failure_reason == reason
     assert memory.place_check["object_pixels"] == int(pixels[0])
     assert any("place check: looking into the tote" in entry for _, entry in memory.log)
+
+
+def test_an_empty_tote_without_a_slip_sends_the_robot_back_for_the_next_candidate(dumbbell):
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit,
+                              [0.0, 0.0, -1.0, 0.0])
+    first = carry_to_release(alone, 40.0).grasp_attempts[0]["candidate"]
+    memory = alone.advance_until({PickMode.PLAN_REACH, PickMode.DONE, PickMode.FAILED}, 70.0)
+    assert memory.mode == PickMode.PLAN_REACH, memory.failure_detail
+    assert "the item is not there" in memory.grasp_attempts[0]["result"]
+    assert any("going back to try another grasp" in entry for _, entry in memory.log)
+    # Back where the look-around ended, it plans without the candidate that delivered nothing.
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 100.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    second = [c for c in memory.grasp_candidates if c["outcome"] == "planned"][0]
+    assert second["name"] != first
+    # That one delivers nothing too: two attempts are the budget.
+    alone.set_fingers(memory.arm, memory.plan.grasp.item_width_m / 2)
+    memory = alone.advance_until({PickMode.DONE, PickMode.FAILED}, 160.0)
+    assert memory.failure_reason == PLACE_FAILED
+    assert len(memory.grasp_attempts) == 2
 
 
 def test_a_slip_on_the_way_is_judged_by_the_place_check(dumbbell):
