@@ -312,9 +312,17 @@ def approach_waypoints(
     plan: ReachPlan, q_now: np.ndarray, base_indices: Sequence[int]
 ) -> list[np.ndarray]:
     """From where the robot stands to the grasp: the arm is raised (base still) before stepping
-    toward the shelf, so the hand never sweeps into it; then pre-grasp, into the bin, grasp."""
-    q_raise = with_base_of(plan.q_pregrasp, q_now, base_indices)
-    return [q_now, q_raise, plan.q_pregrasp, *plan.q_approach, plan.q_grasp]
+    toward the shelf, so the hand never sweeps into it, or, when the pre-grasp stands farther
+    back, the robot steps back first (raising the arm where it stands would reach past the
+    pre-grasp, into the shelf); then pre-grasp, into the bin, grasp."""
+    x, y, yaw = (int(index) for index in base_indices)
+    heading = np.array([np.cos(q_now[yaw]), np.sin(q_now[yaw])])
+    step = np.asarray(plan.q_pregrasp)[[x, y]] - np.asarray(q_now)[[x, y]]
+    if float(step @ heading) < 0:
+        q_first = with_base_of(q_now, plan.q_pregrasp, base_indices)
+    else:
+        q_first = with_base_of(plan.q_pregrasp, q_now, base_indices)
+    return [q_now, q_first, plan.q_pregrasp, *plan.q_approach, plan.q_grasp]
 
 
 def lift_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:

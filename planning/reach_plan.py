@@ -14,6 +14,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from shelfpick.models.humanoid import SQUAT_JOINT, WAIST_JOINTS
 from shelfpick.planning.grasp import GraspDecision
+from shelfpick.planning.path_check import path_clearance
 from shelfpick.planning.reach import (
     FINGER_JOINTS,
     PlanningModel,
@@ -103,8 +104,8 @@ def _outside_with_inside_stance(
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """The pre-grasp and the approach postures before the last, solved again from the inside out
     with the squat and the waist where the last one (above the grasp) has them, so the way in
-    moves only the arm and the base; the postures as they were when that is infeasible or
-    changes nothing.
+    moves only the arm and the base; the postures as they were when that is infeasible, changes
+    nothing, or brings the sampled way in nearer the shelf.
 
     The approach's IK solves outside-in, each posture near the one before: a posture deep in the
     bin may need a squat or a step the pre-grasp did not take, and moving the torso between
@@ -128,6 +129,12 @@ def _outside_with_inside_stance(
     except ReachPlanError:
         return q_pregrasp, q_approach
     resolved.reverse()
+    # Re-solved from the inside, the arm may take another shape outside the bin: keep whichever
+    # way in passes farther from the shelf.
+    before = path_clearance(model, [q_pregrasp, *q_approach]).distance_m
+    after = path_clearance(model, [*resolved, q_inside]).distance_m
+    if after < before:
+        return q_pregrasp, q_approach
     return resolved[0], [*resolved[1:], q_inside]
 
 

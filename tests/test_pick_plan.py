@@ -79,6 +79,14 @@ def test_the_arm_rises_before_the_base_steps_and_steps_back_before_it_swings(pla
     np.testing.assert_array_equal(with_base_of(q_now, plan.q_place, BASE)[:3], [2, -1, 1])
 
 
+def test_a_pre_grasp_standing_farther_back_steps_back_before_the_arm_rises(plan):
+    # Heading yaw 3 (about -x): the pre-grasp's base at x = 1 is 0.3 m behind x = 0.7.
+    q_now = posture((0.7, 0.0, 3.0), (0.0, 0.0))
+    approach = approach_waypoints(plan, q_now, BASE)
+    np.testing.assert_array_equal(approach[1], posture((1, 0, 3), (0.0, 0.0)))
+    assert list(approach[2]) == list(plan.q_pregrasp)
+
+
 def test_lift_retract_and_regrasp_follow_the_way_in(plan):
     q_now = plan.q_grasp
     assert lift_waypoints(plan, q_now) == [q_now, plan.q_lift]
