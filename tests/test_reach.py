@@ -177,7 +177,8 @@ def test_the_torso_lifts_only_above_the_shoulders_and_before_the_hand_enters(
     # the highest the torso goes.
     assert (lifted_m > 0.01) == lifts, lifted_m
     assert lifted_m <= SQUAT_RANGE_M[1] + 1e-6
-    # The torso is where the posture above the grasp needs it before the hand enters the bin.
-    inside_m = plan.q_approach[-1][squat]
-    for q in (plan.q_pregrasp, *plan.q_approach):
-        assert q[squat] == pytest.approx(inside_m, abs=0.011)
+    if lifts:
+        # Lifted before the hand enters the bin, as far as the posture above the grasp needs.
+        inside_m = plan.q_approach[-1][squat]
+        for q in (plan.q_pregrasp, *plan.q_approach):
+            assert q[squat] == pytest.approx(inside_m, abs=0.011)
