@@ -44,12 +44,14 @@ def _screenshot(chromium: str, html: Path, png: Path, user_data_dir: Path) -> np
             "--disable-sync",
             f"--user-data-dir={profile}",
             f"--window-size={WINDOW_SIZE[0]},{WINDOW_SIZE[1]}",
-            "--virtual-time-budget=15000",
+            # Screenshot once the page has loaded (at most 15 s). --virtual-time-budget hung
+            # Chromium 156 after the budget in most runs here.
+            "--timeout=15000",
             f"--screenshot={png}",
             html.resolve().as_uri(),
         ]
-    # Headless Chromium now and then never exits after --virtual-time-budget (seen once in ~10
-    # runs here): a hung run is killed, and retried with a fresh profile when it wrote nothing.
+    # A hung run (headless Chromium now and then never exits) is killed, and retried with a fresh
+    # profile when it wrote nothing.
     stderr = ""
     for attempt in range(SCREENSHOT_TRIES):
         profile = user_data_dir.with_name(f"{user_data_dir.name}_{attempt}")
@@ -69,8 +71,9 @@ def _screenshot(chromium: str, html: Path, png: Path, user_data_dir: Path) -> np
 def _with_hidden_path(html: str, meshcat_path: str) -> str:
     segments = [segment for segment in meshcat_path.split("/") if segment]
     script = (
-        "<script>setTimeout(function() { viewer.set_property("
-        f"{segments!r}, 'visible', false); }}, 3000);</script>"
+        # The saved page replays its scene in inline scripts as it loads; one more after them
+        # runs once the scene is there, before the screenshot at load.
+        f"<script>viewer.set_property({segments!r}, 'visible', false);</script>"
     ).replace("'", '"')
     index = html.rfind("</body>")
     assert index > 0, "meshcat.html has no </body>"
