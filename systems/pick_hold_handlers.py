@@ -104,10 +104,14 @@ class HoldAndPlaceHandlers:
             return
         memory.log.append((t, f"grasp failed: {detail}; backing out to try another grasp"))
         q_now, _ = self._commanded_q(memory, t)
-        memory.trajectory = self._trajectory(t, retract_waypoints(memory.plan, q_now))
         memory.gripper = memory.gripper.toward(
             t, memory.plan.grasp.finger_open_m, self._config.close_s
         )
+        self._replan_after(memory, t, retract_waypoints(memory.plan, q_now))
+
+    def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray]) -> None:
+        """Moves through ``waypoints``, then plans again (PLAN_REACH waits for the motion)."""
+        memory.trajectory = self._trajectory(t, waypoints)
         memory.replan_after_s = memory.trajectory.end_time()
         self._set_mode(memory, t, PickMode.PLAN_REACH)
 
@@ -185,9 +189,7 @@ class HoldAndPlaceHandlers:
         ]
         memory.log.append((t, f"{detail}; going back to try another grasp"))
         q_now, _ = self._commanded_q(memory, t)
-        memory.trajectory = self._trajectory(t, [q_now, memory.q_before_reach])
-        memory.replan_after_s = memory.trajectory.end_time()
-        self._set_mode(memory, t, PickMode.PLAN_REACH)
+        self._replan_after(memory, t, [q_now, memory.q_before_reach])
 
     def _start_place_check(self, memory: PickMemory, t: float) -> None:
         """Withdraws the arm to where it was before the reach and aims the head into the tote."""

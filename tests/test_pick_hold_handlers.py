@@ -36,6 +36,14 @@ def with_fit_and_tote(alone: Alone, fit, pixels_in_tote=None) -> Alone:
     return alone
 
 
+def until_grasp(alone: Alone):
+    """Runs the controller from the start until the fingers close on its first plan."""
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    return memory
+
+
 @pytest.fixture(scope="module")
 def dumbbell():
     points, centroid = dumbbell_points()
@@ -45,9 +53,7 @@ def dumbbell():
 def test_a_grip_wider_than_the_fitted_item_backs_out_and_tries_the_next_candidate(dumbbell):
     points, centroid, fit = dumbbell
     alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit)
-    alone.simulator.Initialize()
-    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
-    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    memory = until_grasp(alone)
     first = [c for c in memory.grasp_candidates if c["outcome"] == "planned"][0]
     width = memory.plan.grasp.item_width_m
     assert width == pytest.approx(first["item_width_m"], abs=1e-4)
@@ -74,9 +80,7 @@ def test_a_grip_wider_than_the_fitted_item_backs_out_and_tries_the_next_candidat
 def test_fingers_that_touch_nothing_close_further_until_they_stop_on_the_item(dumbbell):
     points, centroid, fit = dumbbell
     alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit)
-    alone.simulator.Initialize()
-    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
-    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    memory = until_grasp(alone)
     commanded_m = memory.plan.grasp.finger_closed_m
     squeeze_m = alone.controller._config.grasp.squeeze_m
     # The fingers reach their command: the item is narrower there than planned.
@@ -101,9 +105,7 @@ def test_fingers_that_touch_nothing_close_further_until_they_stop_on_the_item(du
 
 
 def carry_to_release(alone: Alone, t_max: float):
-    alone.simulator.Initialize()
-    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 15.0)
-    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    memory = until_grasp(alone)
     alone.set_fingers(memory.arm, memory.plan.grasp.item_width_m / 2)
     return alone.advance_until({PickMode.PLACE, PickMode.FAILED}, t_max)
 
