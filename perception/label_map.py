@@ -357,6 +357,10 @@ class LabelOccupancyMap:
         best_log_odds += self._miss_shift
         return best, np.maximum(best_log_odds, self.config.log_odds_min, out=best_log_odds)
 
+    def occupancy_log_odds_flat(self) -> np.ndarray:
+        """(V,) float32 log-odds of each voxel's most likely label (> 0: occupied)."""
+        return self._best_channel()[1]
+
     def label_flat(self) -> np.ndarray:
         """(V,) int16 label of each voxel: argmax of its log-odds when > 0, else NO_LABEL."""
         labels = np.asarray(self.labels, dtype=np.int16)

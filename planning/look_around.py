@@ -19,8 +19,17 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 
-from shelfpick.models.humanoid import CAMERA_FRAME, HEAD_JOINTS, SQUAT_JOINT, SQUAT_RANGE_M
+from shelfpick.models.humanoid import (
+    BASE_JOINTS,
+    CAMERA_FRAME,
+    HEAD_JOINTS,
+    SQUAT_JOINT,
+    SQUAT_RANGE_M,
+)
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W, checkerboard_corners_Shelf
+from shelfpick.planning.active_look_config import ActiveLookConfig
+
+LOOK_AROUND_MODES = ("fixed", "active")
 
 _AIM_ITERATIONS = 12
 _AIM_TOLERANCE_RAD = 1e-9
@@ -61,6 +70,11 @@ def _check_views(
 class LookAroundConfig:
     """Where the look-around looks from (the paper's 12 views by default), and how it waits.
 
+    ``mode: fixed`` visits the views of ``standing_heights_lowered_m`` x
+    ``head_pitch_offsets_deg`` in order; ``mode: active`` chooses each next view by its expected
+    information about the target (:mod:`shelfpick.planning.next_best_view`, ``active``) and stops
+    when the target is known or at the view budget.
+
     This is the scenario's ``look_around`` block as is (loadable with
     ``pydrake.common.yaml.yaml_load_typed``, so this module keeps real annotations).
 
@@ -73,6 +87,8 @@ class LookAroundConfig:
             line; when False the pan stays at 0.
         settle_before_view_s: Time at a viewpoint, once the posture is reached, before the view is
             captured (the map fuses only frames from a still camera).
+        mode: ``fixed`` or ``active``.
+        active: The active mode's candidate views and stopping rule.
     """
 
     standing_heights_lowered_m: list[float] = dataclasses.field(
@@ -83,6 +99,8 @@ class LookAroundConfig:
     )
     head_yaw_toward_bin: bool = True
     settle_before_view_s: float = 1.0
+    mode: str = "fixed"
+    active: ActiveLookConfig = dataclasses.field(default_factory=ActiveLookConfig)
 
     def validate(self, prefix: str = "LookAroundConfig") -> None:
         """Raises ValueError naming the first bad field and its value.
@@ -96,6 +114,11 @@ class LookAroundConfig:
             raise ValueError(
                 f"{prefix}.settle_before_view_s must be finite and >= 0, got {settle!r}"
             )
+        if self.mode not in LOOK_AROUND_MODES:
+            raise ValueError(
+                f"{prefix}.mode must be one of {', '.join(LOOK_AROUND_MODES)}, got {self.mode!r}"
+            )
+        self.active.validate(f"{prefix}.active")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,6 +132,10 @@ class Viewpoint:
         lowered_m: How far the legs are lowered.
         pitch_offset_deg: This view's pitch offset about the aiming pitch.
         clamped: True when a target hit a joint limit (the view then misses its aim).
+        base_xy_m: Where the base stands for this view (``base_x``, ``base_y`` targets), or None
+            to stay where it is.
+        base_shift_m: How far that is shifted sideways from the standing point (along the
+            shelf's width).
     """
 
     squat_m: float
@@ -117,14 +144,19 @@ class Viewpoint:
     lowered_m: float
     pitch_offset_deg: float
     clamped: bool = False
+    base_xy_m: tuple[float, float] | None = None
+    base_shift_m: float = 0.0
 
     def joint_values(self) -> dict[str, float]:
         """Joint name -> target, for ``positions_from_joint_values``."""
-        return {
+        values = {
             SQUAT_JOINT: self.squat_m,
             HEAD_JOINTS[0]: self.head_pan_rad,
             HEAD_JOINTS[1]: self.head_tilt_rad,
         }
+        if self.base_xy_m is not None:
+            values[BASE_JOINTS[0]], values[BASE_JOINTS[1]] = self.base_xy_m
+        return values
 
 
 def bin_aim_point_W(X_WShelf: RigidTransform, bin_name: str) -> np.ndarray:
@@ -186,10 +218,10 @@ def _viewpoints_at(
         squat.set_translation(context, -float(lowered_m))
         pan.set_angle(context, 0.0)
         tilt.set_angle(context, 0.0)
-        clamped = _aim(context, camera_frame, pan, tilt, p_WAim, config.head_yaw_toward_bin)
+        clamped = aim_head(context, camera_frame, pan, tilt, p_WAim, config.head_yaw_toward_bin)
         aim_tilt = tilt.get_angle(context)
         for offset_deg in config.head_pitch_offsets_deg:
-            tilt_rad, tilt_clamped = _clamp(tilt, aim_tilt + np.deg2rad(offset_deg))
+            tilt_rad, tilt_clamped = clamp_to_limits(tilt, aim_tilt + np.deg2rad(offset_deg))
             viewpoints.append(
                 Viewpoint(
                     squat_m=-float(lowered_m),
@@ -212,12 +244,12 @@ def head_angles_toward(
     plant.SetPositions(context, humanoid, np.asarray(q, dtype=float))
     pan = plant.GetJointByName(HEAD_JOINTS[0], humanoid)
     tilt = plant.GetJointByName(HEAD_JOINTS[1], humanoid)
-    _aim(context, plant.GetFrameByName(CAMERA_FRAME, humanoid), pan, tilt,
+    aim_head(context, plant.GetFrameByName(CAMERA_FRAME, humanoid), pan, tilt,
          np.asarray(p_WAim, dtype=float), use_pan=True)
     return float(pan.get_angle(context)), float(tilt.get_angle(context))
 
 
-def _aim(context, camera_frame, pan, tilt, p_WAim: np.ndarray, use_pan: bool) -> bool:
+def aim_head(context, camera_frame, pan, tilt, p_WAim: np.ndarray, use_pan: bool) -> bool:
     """Pans/tilts so the optical axis passes through ``p_WAim``; returns whether it clamped.
 
     The pan and tilt axes sit a few centimeters from the camera, so each fixed-point step on the
@@ -231,8 +263,8 @@ def _aim(context, camera_frame, pan, tilt, p_WAim: np.ndarray, use_pan: bool) ->
         # toward image +y.
         pan_step = -np.arctan2(p_CAim[0], p_CAim[2]) if use_pan else 0.0
         tilt_step = np.arctan2(p_CAim[1], p_CAim[2])
-        pan_rad, pan_clamped = _clamp(pan, pan.get_angle(context) + pan_step)
-        tilt_rad, tilt_clamped = _clamp(tilt, tilt.get_angle(context) + tilt_step)
+        pan_rad, pan_clamped = clamp_to_limits(pan, pan.get_angle(context) + pan_step)
+        tilt_rad, tilt_clamped = clamp_to_limits(tilt, tilt.get_angle(context) + tilt_step)
         pan.set_angle(context, pan_rad)
         tilt.set_angle(context, tilt_rad)
         clamped = pan_clamped or tilt_clamped
@@ -241,7 +273,8 @@ def _aim(context, camera_frame, pan, tilt, p_WAim: np.ndarray, use_pan: bool) ->
     return clamped
 
 
-def _clamp(joint, value: float) -> tuple[float, bool]:
+def clamp_to_limits(joint, value: float) -> tuple[float, bool]:
+    """Returns ``value`` clamped to the one-dof ``joint``'s position limits, and whether it was."""
     lower = joint.position_lower_limits()[0]
     upper = joint.position_upper_limits()[0]
     clamped_value = float(np.clip(value, lower, upper))

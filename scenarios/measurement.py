@@ -391,7 +391,9 @@ class PickMeasurer:
         )
         self._last_revision = revision
         self._observe_view(context, t, camera_speed, revision)
-        if self.final is None and mode.value >= PickMode.PLAN_REACH.value:
+        # The map the reach plans on: a declutter move looks again before it.
+        looking = (PickMode.LOCALIZE_SHELF, PickMode.LOOK_AROUND, PickMode.DECLUTTER)
+        if self.final is None and mode not in looking:
             self.final = self._measure_map(context).as_dict()
             self.final_map = self._eval(systems.perception.fusion, "map", context)
             self.final_shell = self._measure_shell(context).as_dict()

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from shelfpick.planning.look_around import LOOK_AROUND_MODES
 from shelfpick.progress import Progress
 from shelfpick.scenarios.measurement import (
     NAN_MEASURES,
@@ -68,6 +69,8 @@ class PickOptions:
         record_lcm: Also record the head camera and the joint state into this LCM log.
         scenario_file: Recorded in the result.
         fcn_threads: torch threads of the FCN (1 when several picks share the cores).
+        look_around_mode: ``fixed`` or ``active`` in place of the scenario's
+            ``look_around.mode``; None keeps the scenario's.
     """
 
     output_dir: Path = Path("out/pick")
@@ -79,6 +82,25 @@ class PickOptions:
     record_lcm: Path | None = None
     scenario_file: str = ""
     fcn_threads: int = 2
+    look_around_mode: str | None = None
+
+
+def add_look_around_argument(parser: argparse.ArgumentParser) -> None:
+    """Adds ``--look-around fixed|active`` (the scenario's ``look_around.mode`` by default)."""
+    parser.add_argument(
+        "--look-around", choices=LOOK_AROUND_MODES, default=None, dest="look_around",
+        help="fixed: the paper's 12 views; active: next-best views until the target is known "
+        "(default: the scenario's look_around.mode)",
+    )
+
+
+def with_look_around_mode(scenario: Scenario, mode: str | None) -> Scenario:
+    """The scenario with ``look_around.mode`` set to ``mode`` (as it is when None)."""
+    if mode is None:
+        return scenario
+    look_around = dataclasses.replace(scenario.look_around, mode=mode)
+    look_around.validate("look_around")
+    return dataclasses.replace(scenario, look_around=look_around)
 
 
 def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
@@ -106,6 +128,7 @@ def add_pick_arguments(parser: argparse.ArgumentParser) -> None:
         "humanoid's joint state (lcmt_drake_signal) into this LCM log file (see "
         "docs/real_camera.md; replay it with `shelfpick perceive --lcm-log FILE`)",
     )
+    add_look_around_argument(parser)
 
 
 def pick_command(args: argparse.Namespace) -> int:
@@ -119,6 +142,7 @@ def pick_command(args: argparse.Namespace) -> int:
         max_sim_time_s=args.max_sim_time,
         record_lcm=args.record_lcm,
         scenario_file=str(scenario_path),
+        look_around_mode=args.look_around,
     )
     result = run(scenario=scenario, options=options)
     final, baseline = result["final"], result["baseline_single_view"]
@@ -144,6 +168,7 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
         The ``result.json`` content.
     """
     wall_start = time.perf_counter()
+    scenario = with_look_around_mode(scenario, options.look_around_mode)
     writer = OutputWriter(options.output_dir)
     meshcat = None
     if options.use_meshcat and scenario.visualization.meshcat:
@@ -238,6 +263,25 @@ def _write_files(writer: OutputWriter, scenario: Scenario, systems: PickSystems,
         )
 
 
+def look_around_record(mode: str, memory) -> dict:
+    """The look-around's mode, views, sim time (entering LOOK_AROUND to PLAN_REACH), and, when
+    active, why it stopped, each declutter move and each decision."""
+    starts = {}
+    for t, entry in memory.log:
+        starts.setdefault(entry, t)
+    begin, end = starts.get(PickMode.LOOK_AROUND.name), starts.get(PickMode.PLAN_REACH.name)
+    record = {
+        "mode": mode,
+        "views": len(memory.views) if begin is not None else 0,
+        "time_s": None if begin is None or end is None else round(end - begin, 3),
+    }
+    if mode == "active":
+        record["stop_reason"] = memory.look_stop_reason
+        record["declutter_moves"] = memory.declutter_moves
+        record["decisions"] = memory.look_decisions
+    return record
+
+
 def _failure(memory, outcome, crash: str, max_sim_time_s: float) -> tuple[str, str]:
     """``(failure_reason, failure_detail)``; empty strings for a success."""
     if crash:
@@ -269,6 +313,7 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "segmenter": systems.segmenter_kind,
         "solid_completion": scenario.target_segment.solid_completion,
         "views": [{key: view[key] for key in VIEW_KEYS} for view in measurer.views],
+        "look_around": look_around_record(scenario.look_around.mode, memory),
         "controller_believed_success": memory.mode == PickMode.DONE,
         "final": measurer.final if measurer.final is not None else NAN_MEASURES.as_dict(),
         "final_shell": measurer.final_shell

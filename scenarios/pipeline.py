@@ -146,6 +146,8 @@ def make_controller(scenario: Scenario) -> PickingController:
         target_bin=scenario.target.bin,
         ordered_place=scenario.ordered_place,
         look_around=scenario.look_around,
+        target_label=scenario.target_label,
+        camera_intrinsics=camera_intrinsics_for(scenario),
     )
 
 
@@ -194,6 +196,7 @@ def add_pipeline(
         builder.Connect(perception.centroid_W, controller.GetInputPort("centroid_W"))
         builder.Connect(perception.target_points_W, controller.GetInputPort("target_points_W"))
         builder.Connect(perception.fusion_stats, controller.GetInputPort("fusion_stats"))
+        builder.Connect(perception.map, controller.GetInputPort("map"))
         fit = builder.AddNamedSystem(
             "target_model_fit", TargetModelFitSystem(item_by_name(scenario.target.item))
         )

@@ -33,8 +33,9 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from shelfpick.planning.look_around import LOOK_AROUND_MODES
 from shelfpick.progress import Progress
-from shelfpick.scenarios.pick_runner import PickOptions, run
+from shelfpick.scenarios.pick_runner import PickOptions, add_look_around_argument, run
 from shelfpick.scenarios.schema import load_scenario, load_scenario_text
 from shelfpick.scenarios.sweep_report import write_outputs
 from shelfpick.scenarios.sweep_stats import (
@@ -89,6 +90,8 @@ class SweepOptions:
             ``scene_function`` (for one outside the installed package).
         show_progress: Show the sweep's progress (and a line per finished scene).
         command: The command line, recorded in ``sweep.json``.
+        look_around_mode: ``fixed`` or ``active`` in place of each scenario's
+            ``look_around.mode``; None keeps each scenario's.
     """
 
     out_dir: Path = Path("out/sweep")
@@ -102,6 +105,7 @@ class SweepOptions:
     python_path: tuple[str, ...] = ()
     show_progress: bool = True
     command: str = ""
+    look_around_mode: str | None = None
 
     def validate(self) -> None:
         """Raises ValueError naming the first bad option and its value."""
@@ -121,6 +125,11 @@ class SweepOptions:
             raise ValueError(f"--timeout-s must be > 0, got {self.timeout_s!r}")
         if not self.max_sim_time_s > 0:
             raise ValueError(f"--max-sim-time must be > 0, got {self.max_sim_time_s!r}")
+        if self.look_around_mode not in (None, *LOOK_AROUND_MODES):
+            raise ValueError(
+                f"--look-around must be one of {', '.join(LOOK_AROUND_MODES)}, got "
+                f"{self.look_around_mode!r}"
+            )
         module, sep, function = self.scene_function.partition(":")
         if not (module and sep and function):
             raise ValueError(f"scene function {self.scene_function!r} must be 'module:function'")
@@ -169,6 +178,7 @@ def pick_scene(task: SceneTask) -> None:
         max_sim_time_s=task.max_sim_time_s,
         scenario_file=task.scenario_file,
         fcn_threads=task.num_threads,
+        look_around_mode=task.look_around_mode,
     )
     run(scenario=load_scenario(task.scenario_file), options=options)
 
@@ -226,6 +236,7 @@ def run_sweep(scenarios: Sequence[str | Path], options: SweepOptions) -> dict:
         "jobs": options.jobs,
         "ray_address": options.ray_address,
         "segmenter": options.segmenter,
+        "look_around_mode": options.look_around_mode,
         "timeout_s": options.timeout_s,
         "max_sim_time_s": options.max_sim_time_s,
         "scene_function": options.scene_function,
@@ -267,9 +278,10 @@ def _plan_scene(path: Path, scenes_dir: Path, options: SweepOptions):
     scene["bin"], scene["target"] = scenario.target.bin, scenario.target.item
     output_dir = scenes_dir / path.stem
     stored = read_result(output_dir)
+    mode = options.look_around_mode or scenario.look_around.mode
     if stored is not None and (stored.get("sweep") or {}).get("scenario_sha256") == (
         scene["scenario_sha256"]
-    ):
+    ) and (stored.get("look_around") or {}).get("mode", "fixed") == mode:
         return scene, scene_row(scene, stored, stored["sweep"].get("wall_s"), reused=True), None
     task = SceneTask(
         scene=path.stem,
@@ -281,6 +293,7 @@ def _plan_scene(path: Path, scenes_dir: Path, options: SweepOptions):
         scene_function=options.scene_function,
         num_threads=WORKER_THREADS,
         python_path=tuple(str(Path(folder).resolve()) for folder in options.python_path),
+        look_around_mode=options.look_around_mode,
     )
     return scene, None, task
 
@@ -463,6 +476,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
         "--segmenter", default="fcn",
         help="fcn (default): the trained FCN; oracle: the renderer's labels (measurement only)",
     )
+    add_look_around_argument(parser)
     parser.add_argument(
         "--timeout-s", type=float, default=900.0, metavar="S",
         help="kill a pick still running after S seconds of wall time (default: 900)",
@@ -484,6 +498,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         timeout_s=args.timeout_s,
         max_sim_time_s=args.max_sim_time,
         command=shlex.join(["shelfpick", *sys.argv[1:]]),
+        look_around_mode=args.look_around,
     )
     sweep = run_sweep(args.scenarios, options)
     summary = sweep["summary"]

@@ -52,6 +52,7 @@ class SceneTask:
         num_threads: Threads per worker (numpy, numba, Drake, torch).
         python_path: Folders put in front of ``sys.path`` before the scene function is imported
             (for a scene function outside the installed package, e.g. a test's fake).
+        look_around_mode: ``fixed`` or ``active`` in place of the scenario's; None keeps it.
     """
 
     scene: str
@@ -63,6 +64,7 @@ class SceneTask:
     scene_function: str = DEFAULT_SCENE_FUNCTION
     num_threads: int = 1
     python_path: tuple[str, ...] = ()
+    look_around_mode: str | None = None
 
 
 def thread_env(num_threads: int) -> dict[str, str]:

@@ -29,6 +29,7 @@ class PickMode(enum.Enum):
     PLACE = 7
     DONE = 8
     FAILED = 9
+    DECLUTTER = 10
 
 
 class ViewPhase(enum.Enum):
@@ -45,6 +46,16 @@ class PlacePhase(enum.Enum):
     CARRY = 0  # the item on its way to the tote
     RELEASE = 1  # the fingers open over the tote
     CHECK = 2  # the arm withdrawn, the head camera looks into the tote
+
+
+class DeclutterPhase(enum.Enum):
+    """Where DECLUTTER stands: an item hiding the target is moved aside within its bin."""
+
+    APPROACH = 0  # the open hand on its way to the item
+    CLOSE = 1  # the fingers close on it
+    MOVE = 2  # lifted, carried sideways inside the bin, lowered
+    RELEASE = 3  # the fingers open
+    RETRACT = 4  # the hand backs out and the arm returns to the standing posture
 
 
 SHELF_NOT_FOUND = "shelf_not_found"
@@ -78,6 +89,13 @@ class PickMemory:
         place_check: What the head camera saw in the tote after the release (None before).
         grasp_attempts: Each grasp closed on the target: the candidate and what the fingers
             felt (``held``, or why the grasp failed).
+        look_decisions: The active look-around's decisions: per step the target's estimate, the
+            chosen view and its scores, or why it stopped (``look_stop_reason``);
+            ``look_estimates`` the target's estimate after each view; ``q_standing`` where the
+            robot stood when it began (it steps back there to reach); ``look_camera_poses`` the
+            camera's pose at each view taken; ``look_round_start`` the first view of the current
+            look-around (a declutter move starts another).
+        declutter_moves: Each declutter move: the item moved, where to, and how it went.
 
     The rest is the state machine's own: the commanded ``trajectory`` and ``gripper`` ramp, the
     view or place phase and when it (or the mode) began, the views and the current one.
@@ -108,6 +126,15 @@ class PickMemory:
     grasp_attempts: list[dict] = dataclasses.field(default_factory=list)
     replan_after_s: float = float("-inf")
     carry_slip_detail: str = ""
+    q_standing: np.ndarray | None = None
+    look_decisions: list[dict] = dataclasses.field(default_factory=list)
+    look_estimates: list[np.ndarray | None] = dataclasses.field(default_factory=list)
+    look_stop_reason: str = ""
+    look_camera_poses: list[RigidTransform] = dataclasses.field(default_factory=list)
+    look_round_start: int = 0
+    declutter_phase: DeclutterPhase = DeclutterPhase.APPROACH
+    declutter_plans: tuple | None = None
+    declutter_moves: list[dict] = dataclasses.field(default_factory=list)
     log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
 
     def __deepcopy__(self, memo):
@@ -117,6 +144,6 @@ class PickMemory:
 
 
 __all__ = [
-    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PLACE_FAILED", "PickMemory", "PickMode",
-    "PlacePhase", "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
+    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PLACE_FAILED", "DeclutterPhase", "PickMemory",
+    "PickMode", "PlacePhase", "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
 ]

@@ -2,12 +2,17 @@
 
 Modes (a :class:`PickMode` in abstract state)::
 
-    LOCALIZE_SHELF -> LOOK_AROUND -> PLAN_REACH -> APPROACH -> GRASP -> LIFT -> RETRACT -> PLACE
-    -> DONE, or FAILED with a reason (``FAILURE_REASONS``)
+    LOCALIZE_SHELF -> LOOK_AROUND [-> DECLUTTER -> LOOK_AROUND] -> PLAN_REACH -> APPROACH -> GRASP
+    -> LIFT -> RETRACT -> PLACE -> DONE, or FAILED with a reason (``FAILURE_REASONS``)
 
 * LOCALIZE_SHELF: look at the shelf's checkerboard until ``shelf_status`` has an estimate.
 * LOOK_AROUND: per viewpoint (from the *estimated* shelf): move, settle, capture (a
-  :class:`ViewPhase`; the map fusion gates on the camera being still).
+  :class:`ViewPhase`; the map fusion gates on the camera being still). ``look_around.mode``
+  ``fixed`` visits the paper's views in order; ``active`` chooses each next view from the map
+  (``map``) and stops when the target is known (:mod:`shelfpick.systems.active_look`).
+* DECLUTTER (active mode, the target not found): the item hiding the most of the unseen bin is
+  moved aside within the bin, then the look-around starts again
+  (:mod:`shelfpick.systems.declutter_handlers`).
 * PLAN_REACH: the grasp candidates on the target's fitted model (``target_fit``, with the other
   items' voxels ``obstacle_points_W``), else the segment (``target_points_W``, ``centroid_W``),
   through the reach IK on a planning model with the estimated shelf (``planning/pick_plan.py``).
@@ -20,8 +25,8 @@ Modes (a :class:`PickMode` in abstract state)::
 
 Inputs: ``humanoid_state``, ``X_WShelf``, ``shelf_status`` (with a ``source`` attribute),
 ``centroid_W``, ``target_points_W``, ``fusion_stats`` (unread); optional ``target_fit`` (a
-``ModelFit``), ``obstacle_points_W`` and ``pixels_in_tote`` (2-vector). It never reads true item
-poses.
+``ModelFit``), ``obstacle_points_W``, ``map`` (the ``LabelOccupancyMap``, needed by the active
+look-around) and ``pixels_in_tote`` (2-vector). It never reads true item poses.
 
 Outputs: ``humanoid_desired_state`` ([q_d, v_d] in actuator order), ``gripper_command`` (per-finger
 opening, m), ``mode``, ``mode_index``, ``failure_reason``, ``view_index`` (-1 outside the
@@ -47,6 +52,7 @@ from shelfpick.models.humanoid import (
     HEAD_JOINTS,
     LEFT_FINGER_JOINTS,
     RIGHT_FINGER_JOINTS,
+    SQUAT_JOINT,
     actuated_position_indices,
     add_humanoid,
     positions_from_joint_values,
@@ -66,6 +72,7 @@ from shelfpick.planning.pick_plan import (
     plan_pick,
     planned_candidate_name,
     target_points_array,
+    with_base_of,
 )
 from shelfpick.planning.reach import ReachPlanError
 from shelfpick.planning.trajectories import (
@@ -75,6 +82,8 @@ from shelfpick.planning.trajectories import (
     velocity_limits_of,
 )
 from shelfpick.stage_timer import stage
+from shelfpick.systems.active_look import ActiveLookHandlers, camera_rays_C
+from shelfpick.systems.declutter_handlers import DeclutterHandlers
 from shelfpick.systems.pick_hold_handlers import HoldAndPlaceHandlers
 from shelfpick.systems.pick_memory import (
     DROPPED,
@@ -92,7 +101,7 @@ from shelfpick.systems.pick_memory import (
 _FINGERS = {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}
 
 
-class PickingController(HoldAndPlaceHandlers, LeafSystem):
+class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandlers, LeafSystem):
     """The pick's state machine (see the module docstring).
 
     Args:
@@ -103,14 +112,18 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
             (a test harness); the localization views then settle for LookAroundConfig's default.
         plant: Optional: a finalized plant holding the humanoid, only for its *model* (joint
             order, limits); a humanoid-only plant is built when omitted.
+        target_label: The target's class id (the active look-around weighs the map by it).
+        camera_intrinsics: The head camera's intrinsics (the active look-around casts its rays).
 
     Raises:
-        ValueError: for an unknown bin or a bad config, naming the field and the value.
+        ValueError: for an unknown bin or a bad config, naming the field and the value, or an
+            active look-around without ``target_label`` or ``camera_intrinsics``.
     """
 
     def __init__(
         self, config: PickingControllerConfig, *, target_bin: str, ordered_place: OrderedPlace,
         look_around: LookAroundConfig | None, plant: MultibodyPlant | None = None,
+        target_label: int | None = None, camera_intrinsics=None,
     ):
         super().__init__()
         config.validate()
@@ -120,6 +133,17 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
         ordered_place.validate("ordered_place")
         if look_around is not None:
             look_around.validate("look_around")
+        self._active = look_around is not None and look_around.mode == "active"
+        if self._active and (target_label is None or camera_intrinsics is None):
+            raise ValueError(
+                "look_around.mode active needs the target_label and the camera_intrinsics, got "
+                f"target_label={target_label!r}, camera_intrinsics={camera_intrinsics!r}"
+            )
+        self._target_label = target_label
+        self._rays_C = (
+            camera_rays_C(camera_intrinsics, look_around.active.information.ray_stride_px)
+            if self._active else None
+        )
         self._config = config
         self._target_bin = target_bin
         self._ordered_place = ordered_place
@@ -151,6 +175,7 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
             PickMode.LIFT: self._handle_lift,
             PickMode.RETRACT: self._handle_retract,
             PickMode.PLACE: self._handle_place,
+            PickMode.DECLUTTER: self._handle_declutter,
             PickMode.DONE: self._handle_finished,
             PickMode.FAILED: self._handle_finished,
         }
@@ -176,6 +201,8 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
         self._obstacles_port = self.DeclareAbstractInputPort(
             "obstacle_points_W", Value[object](np.zeros((0, 3)))
         )
+        # Optional: the label map (LabelMapFusion), which the active look-around scores views on.
+        self._map_port = self.DeclareAbstractInputPort("map", Value[object](None))
         # Optional: what the head camera sees in the tote (ToteCheckSystem), for the place check.
         self._tote_port = self.DeclareVectorInputPort("pixels_in_tote", 4)
 
@@ -261,7 +288,7 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
             self._start_view(memory, t, 0)
         else:
             memory.X_WShelf = self._X_WShelf_port.Eval(context)
-            self._enter_look_around(memory, t)
+            self._enter_look_around(context, memory, t)
 
     def _step(self, context: Context, memory: PickMemory, t: float, q: np.ndarray) -> None:
         """One update after the first: the current mode's handler changes ``memory``."""
@@ -292,12 +319,15 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
         )
         memory.trajectory = self._trajectory(t, [q_now, q_view])
 
-    def _enter_look_around(self, memory: PickMemory, t: float) -> None:
+    def _enter_look_around(self, context: Context, memory: PickMemory, t: float) -> None:
         self._set_mode(memory, t, PickMode.LOOK_AROUND)
         if self._look_around is None:
             memory.views = []
             memory.view_index = -1
             self._set_mode(memory, t, PickMode.PLAN_REACH)
+            return
+        if self._active:
+            self._start_active_look(context, memory, t)
             return
         q_now, _ = self._commanded_q(memory, t)
         with stage("ik_planning"):
@@ -328,7 +358,7 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
             if getattr(status, "source", "none") in ("frame", "held"):
                 memory.X_WShelf = self._X_WShelf_port.Eval(context)
                 memory.log.append((t, f"shelf localized in view {memory.view_index}"))
-                self._enter_look_around(memory, t)
+                self._enter_look_around(context, memory, t)
                 return
         if not finished:
             return
@@ -341,7 +371,9 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
     def _handle_look_around(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
         if not self._advance_view(memory, t):
             return
-        if memory.view_index + 1 < len(memory.views):
+        if self._active:
+            self._after_active_view(context, memory, t)
+        elif memory.view_index + 1 < len(memory.views):
             self._start_view(memory, t, memory.view_index + 1)
         else:
             memory.view_index = -1
@@ -362,8 +394,15 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
         if missing:
             self._fail(memory, t, TARGET_NOT_FOUND, missing)
             return
-        # From where the look-around left the robot (its last view); the head stays put.
-        q_now, _ = self._commanded_q(memory, t)
+        # From where the look-around left the robot (its last view); the head stays put. The
+        # active look-around ends wherever its last view was: the plan starts back at the
+        # standing point, standing tall, where the fixed views end, and the approach goes there
+        # first.
+        q_view, _ = self._commanded_q(memory, t)
+        q_now = q_view
+        if memory.q_standing is not None:
+            q_now = with_base_of(q_view, memory.q_standing, self._base_indices)
+            q_now[self._index[SQUAT_JOINT]] = 0.0
         target_box, obstacles_W = self._target_box(context)
         config = self._config
         try:
@@ -388,9 +427,10 @@ class PickingController(HoldAndPlaceHandlers, LeafSystem):
         p_WGrasp = plan.grasp.X_WToolGrasp.translation()
         memory.log.append((t, f"plan: {planned_candidate_name(plan)}, grasp at {p_WGrasp}"))
         self._set_mode(memory, t, PickMode.APPROACH)
-        memory.trajectory = self._trajectory(
-            t, approach_waypoints(plan, q_now, self._base_indices)
-        )
+        waypoints = approach_waypoints(plan, q_now, self._base_indices)
+        if not np.array_equal(q_view, q_now):
+            waypoints = [q_view, *waypoints]
+        memory.trajectory = self._trajectory(t, waypoints)
 
     def _target_box(self, context: Context) -> tuple[TargetBox | None, np.ndarray | None]:
         """The fitted model as a box (None when the fit is missing or refused) and the other

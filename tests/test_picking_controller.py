@@ -12,14 +12,20 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from shelfpick.models.humanoid import (
+    CAMERA_FRAME,
     LEFT_FINGER_JOINTS,
     RIGHT_FINGER_JOINTS,
     add_humanoid,
     nominal_positions,
+    positions_from_joint_values,
 )
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.perception.camera_model import CameraIntrinsics
+from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
+from shelfpick.planning.active_look_config import ActiveLookConfig
 from shelfpick.planning.look_around import LocalizationViewsConfig, LookAroundConfig
+from shelfpick.planning.next_best_view import CONVERGED, VIEW_BUDGET
 from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import load_scenario
 from shelfpick.systems.picking_controller import (
@@ -33,6 +39,7 @@ from shelfpick.systems.picking_controller import (
 )
 
 STANCE = (1.15, 0.0, np.pi)
+TARGET_LABEL = 3
 
 
 def box_points(center, size, num=6):
@@ -50,7 +57,8 @@ def dumbbell_points():
 class Alone:
     """The controller alone, every input fixed by the test."""
 
-    def __init__(self, config, points_W=None, centroid_W=None, status=None, look_around=None):
+    def __init__(self, config, points_W=None, centroid_W=None, status=None, look_around=None,
+                 **controller_kwargs):
         plant = MultibodyPlant(0.0)
         humanoid = add_humanoid(plant)
         plant.Finalize()
@@ -61,6 +69,7 @@ class Alone:
             ordered_place=OrderedPlace(),
             look_around=look_around,
             plant=plant,
+            **controller_kwargs,
         )
         self.simulator = Simulator(self.controller)
         self.context = self.simulator.get_mutable_context()
@@ -144,6 +153,73 @@ def test_look_around_visits_every_view_and_captures_each_once():
     memory = alone.advance_until({PickMode.FAILED}, context.get_time() + 1.0)
     assert memory.failure_reason == TARGET_NOT_FOUND
     assert controller.GetOutputPort("view_index").Eval(context)[0] == -1
+
+
+def _active_alone(active, points_W=None, centroid_W=None):
+    """The controller alone with an active look-around over an empty map of bin_I."""
+    look = LookAroundConfig(mode="active", settle_before_view_s=0.1, active=active)
+    box = bin_inner_box_W("bin_I", RigidTransform())
+    alone = Alone(
+        PickingControllerConfig(localize_shelf=False, capture_s=0.1), points_W, centroid_W,
+        look_around=look, target_label=TARGET_LABEL,
+        camera_intrinsics=CameraIntrinsics.from_fov_y(160, 120, np.deg2rad(45.0)),
+    )
+    empty = LabelOccupancyMap(box.X_ShelfBin, box.size_m, LabelMapConfig(voxel_size_m=0.01))
+    alone.controller.GetInputPort("map").FixValue(alone.context, empty)
+    return alone
+
+
+def _camera_positions(alone, views):
+    context = alone.plant.CreateDefaultContext()
+    positions = []
+    for view in views:
+        q = positions_from_joint_values(alone.plant, alone.humanoid, view.joint_values(), alone.q)
+        alone.plant.SetPositions(context, alone.humanoid, q)
+        frame = alone.plant.GetFrameByName(CAMERA_FRAME, alone.humanoid)
+        positions.append(frame.CalcPoseInWorld(context))
+    return positions
+
+
+def test_active_look_around_spends_its_budget_when_the_target_is_never_seen():
+    active = ActiveLookConfig(max_views=3, min_views=2, base_shifts_m=[-0.1, 0.0],
+                              squat_m=[-0.1, 0.0], head_pitch_offsets_deg=[0.0, 10.0])
+    alone = _active_alone(active)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH}, 30.0)
+    assert memory.failure_reason == TARGET_NOT_FOUND
+    assert memory.look_stop_reason == VIEW_BUDGET
+    assert len(memory.views) == 3
+    assert [d["views_taken"] for d in memory.look_decisions] == [0, 1, 2, 3]
+    assert all(d["target_estimate_W"] is None for d in memory.look_decisions)
+    # Every view is a different camera pose (a view repeated would fuse no frame).
+    poses = _camera_positions(alone, memory.views)
+    for i in range(len(poses)):
+        for j in range(i):
+            moved = np.linalg.norm(poses[i].translation() - poses[j].translation())
+            turned = poses[i].rotation().matrix()[:, 2] @ poses[j].rotation().matrix()[:, 2]
+            assert moved > 0.02 or turned < np.cos(np.deg2rad(4.0))
+
+
+def test_active_look_around_stops_once_the_seen_target_settles():
+    points, centroid = dumbbell_points()
+    active = ActiveLookConfig(max_views=5, min_views=2, min_gain_fraction=1.0,
+                              base_shifts_m=[0.0, 0.1], squat_m=[-0.1, 0.0],
+                              head_pitch_offsets_deg=[0.0, 10.0])
+    alone = _active_alone(active, points, centroid)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.PLAN_REACH, PickMode.APPROACH, PickMode.FAILED}, 30.0)
+    assert memory.look_stop_reason == CONVERGED
+    assert len(memory.views) == 2
+    # The head aimed at the target once it was seen.
+    np.testing.assert_allclose(memory.look_decisions[1]["target_estimate_W"], centroid)
+    # A view beside the standing point: the plan starts back at the standing point.
+    assert memory.q_standing is not None
+
+
+def test_active_look_around_needs_the_label_and_the_camera():
+    look = LookAroundConfig(mode="active")
+    with pytest.raises(ValueError, match="target_label and the camera_intrinsics"):
+        Alone(no_look_config(), look_around=look)
 
 
 @pytest.fixture(scope="module")
