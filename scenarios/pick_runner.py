@@ -232,8 +232,9 @@ def _simulate(simulator: Simulator, measurer: PickMeasurer, options: PickOptions
                 over = measurer.observe(context)
             if over:
                 break
-    except Exception as error:  # any failure inside the run is a result too
+    except (Exception, SystemExit) as error:  # any failure inside the run is a result too
         # Whatever broke, what was computed so far (map, views, recording) is still saved.
+        # pydrake raises a failed Drake condition (a non-finite plant state, say) as SystemExit.
         crash = f"{type(error).__name__}: {error}"
     progress.close()
     timings["simulate_s"] = time.perf_counter() - tick
@@ -352,5 +353,5 @@ def _try(evaluate):
     """``evaluate()``, or None when it raises (reading what is left after a crash)."""
     try:
         return evaluate()
-    except Exception:  # the crash itself is already recorded
+    except (Exception, SystemExit):  # the crash itself is already recorded
         return None

@@ -200,12 +200,18 @@ def test_target_out_of_reach_is_reach_infeasible():
 # ---- no lost results -----------------------------------------------------------------------------
 
 
-def test_a_crash_inside_the_run_is_a_result_with_its_outputs(tmp_path, monkeypatch):
+# pydrake raises a failed Drake condition (e.g. a plant state gone non-finite) as SystemExit.
+@pytest.mark.parametrize("error", [
+    RuntimeError("injected fault in the controller"),
+    SystemExit("Failure at multibody_plant.h: condition 'AllFinite(q_v)' failed (injected fault "
+               "in the controller)"),
+])
+def test_a_crash_inside_the_run_is_a_result_with_its_outputs(tmp_path, monkeypatch, error):
     original_step = PickingController._step
 
     def step_that_breaks(self, context, memory, t, q):
         if t > 0.3:
-            raise RuntimeError("injected fault in the controller")
+            raise error
         original_step(self, context, memory, t, q)
 
     monkeypatch.setattr(PickingController, "_step", step_that_breaks)
