@@ -96,12 +96,19 @@ class DeclutterHandlers:
         # A grasp whose arm cannot carry the item to the set-down spot is dropped for the next
         # candidate (the arm on the far side may reach only so far across).
         for _ in range(_MAX_TAKE_PLANS):
-            take = plan_pick(
-                occluder.points_W, occluder.points_W.mean(axis=0), memory.X_WShelf,
-                self._target_bin, self._ordered_place, q_plan, self._base_indices,
-                self._config.grasp, self._config.reach, None, obstacles_W,
-                self._config.grasp_candidates, self._config.max_ik_candidates, excluded=tried,
-            )
+            try:
+                take = plan_pick(
+                    occluder.points_W, occluder.points_W.mean(axis=0), memory.X_WShelf,
+                    self._target_bin, self._ordered_place, q_plan, self._base_indices,
+                    self._config.grasp, self._config.reach, None, obstacles_W,
+                    self._config.grasp_candidates, self._config.max_ik_candidates,
+                    excluded=tried,
+                )
+            except ReachPlanError as error:
+                if not failures:
+                    raise
+                failures.append(f"no other grasp: {error.detail}")
+                break
             name = planned_candidate_name(take)
             tried.add(name)
             # The open fingers stand beside the item along the closing axis (the tool's +y).
