@@ -44,6 +44,9 @@ class ActiveLookConfig:
         min_separation_deg: ... looks within this angle of it is not taken again (the map fuses
             one frame per still period, so a view repeated adds nothing).
         information: How a view's information is computed.
+        search_fixed_views: When the look-around ends without the target, it first takes the
+            fixed look-around's views it has not taken (from the standing point), one by one
+            until the target is seen, before a declutter move or giving up.
         max_declutter_moves: When the look-around ends without the target (or with fewer than
             ``sliver_voxels`` of it), the item hiding the most of the unseen bin is moved aside
             within the bin and the look-around starts again, at most this many times (0: never).
@@ -69,6 +72,7 @@ class ActiveLookConfig:
     information: ViewInformationConfig = dataclasses.field(
         default_factory=ViewInformationConfig
     )
+    search_fixed_views: bool = True
     max_declutter_moves: int = 1
     sliver_voxels: int = 20
     set_down_clearance_m: float = 0.03

@@ -15,9 +15,21 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 
-from shelfpick.models.humanoid import BASE_JOINTS, CAMERA_FRAME, HEAD_JOINTS, SQUAT_JOINT
+from shelfpick.models.humanoid import (
+    BASE_JOINTS,
+    CAMERA_FRAME,
+    HEAD_JOINTS,
+    SQUAT_JOINT,
+    positions_from_joint_values,
+)
 from shelfpick.planning.active_look_config import ActiveLookConfig
-from shelfpick.planning.look_around import Viewpoint, aim_head, clamp_to_limits
+from shelfpick.planning.look_around import (
+    LookAroundConfig,
+    Viewpoint,
+    aim_head,
+    clamp_to_limits,
+    look_around_viewpoints,
+)
 from shelfpick.planning.trajectories import segment_durations_s
 from shelfpick.planning.view_information import (
     MapGrid,
@@ -111,6 +123,48 @@ def candidate_views(
                     X_WC=camera_frame.CalcPoseInWorld(context),
                 ))
     return candidates
+
+
+def search_views(
+    plant: MultibodyPlant,
+    humanoid: ModelInstanceIndex,
+    q_standing: np.ndarray,
+    X_WShelf: RigidTransform,
+    bin_name: str,
+    look_around: LookAroundConfig,
+    taken_X_WC: tuple[RigidTransform, ...] = (),
+) -> list[CandidateView]:
+    """The fixed look-around's views (from the standing point) not near a view taken: where an
+    active look-around that has not found the target searches before it gives up.
+
+    Args:
+        plant: A finalized plant holding the humanoid.
+        humanoid: The humanoid's model instance.
+        q_standing: The humanoid's positions at its standing point.
+        X_WShelf: The shelf's estimated pose.
+        bin_name: The target's bin.
+        look_around: The scenario's look-around (its fixed views; ``active`` for the separation).
+        taken_X_WC: The camera poses of the views taken.
+    """
+    q_standing = np.asarray(q_standing, dtype=float)
+    context = plant.CreateDefaultContext()
+    camera_frame = plant.GetFrameByName(CAMERA_FRAME, humanoid)
+    plant.SetPositions(context, humanoid, q_standing)
+    base_xy = tuple(
+        float(plant.GetJointByName(name, humanoid).get_translation(context))
+        for name in BASE_JOINTS[:2]
+    )
+    views = []
+    for viewpoint in look_around_viewpoints(
+        plant, humanoid, q_standing, X_WShelf, bin_name, look_around
+    ):
+        viewpoint = dataclasses.replace(viewpoint, base_xy_m=base_xy)
+        q = positions_from_joint_values(plant, humanoid, viewpoint.joint_values(), q_standing)
+        plant.SetPositions(context, humanoid, q)
+        X_WC = camera_frame.CalcPoseInWorld(context)
+        if not any(_near(X_WC, taken, look_around.active) for taken in taken_X_WC):
+            views.append(CandidateView(viewpoint=viewpoint, q=q, X_WC=X_WC))
+    return views
 
 
 @dataclasses.dataclass(frozen=True)

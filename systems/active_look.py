@@ -7,8 +7,10 @@ target's estimate (the fitted model's center when the fit holds, else the segmen
 scores every candidate view by its expected information about the target
 (:mod:`shelfpick.planning.next_best_view`) and moves to the best, or stops: the target's estimate
 settled and little left to see (``converged``), the view budget spent (``view_budget``), or no
-view would observe anything (``no_information``). Each decision is kept in
-``PickMemory.look_decisions`` and the reason in ``PickMemory.look_stop_reason``.
+view would observe anything (``no_information``). When it would stop without having seen the
+target, it first searches the fixed look-around's views it has not taken, one at a time until the
+target is seen (``search_fixed_views``). Each decision is kept in ``PickMemory.look_decisions``
+and the reason in ``PickMemory.look_stop_reason``.
 
 The information is plain array code (:mod:`shelfpick.planning.view_information`); this module
 copies the map's arrays out of the :class:`~shelfpick.perception.label_map.LabelOccupancyMap`.
@@ -20,7 +22,12 @@ from pydrake.systems.framework import Context
 from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.label_map import LabelOccupancyMap
 from shelfpick.planning.look_around import bin_aim_point_W
-from shelfpick.planning.next_best_view import candidate_views, choose_next_view, stop_reason
+from shelfpick.planning.next_best_view import (
+    candidate_views,
+    choose_next_view,
+    search_views,
+    stop_reason,
+)
 from shelfpick.planning.view_information import (
     MapGrid,
     subsampled_rays_C,
@@ -53,6 +60,32 @@ def camera_rays_C(intrinsics, stride_px: int) -> np.ndarray:
 class ActiveLookHandlers:
     """The active look-around's steps (see the module docstring)."""
 
+    def _search_next(self, memory: PickMemory, t: float, decision: dict) -> bool:
+        """Not found when the look-around would stop: takes the next fixed view not yet taken
+        (``search_fixed_views``); False when none is left."""
+        if not self._look_around.active.search_fixed_views:
+            return False
+        if memory.look_search_queue is None:
+            with stage("ik_planning"):
+                memory.look_search_queue = search_views(
+                    self._plant, self._humanoid, memory.q_standing, memory.X_WShelf,
+                    self._target_bin, self._look_around, tuple(memory.look_camera_poses),
+                )
+        if not memory.look_search_queue:
+            return False
+        view, *memory.look_search_queue = memory.look_search_queue
+        decision["stop"] = ""
+        decision["search"] = {
+            "squat_m": view.viewpoint.squat_m,
+            "pitch_offset_deg": view.viewpoint.pitch_offset_deg,
+            "left": len(memory.look_search_queue),
+        }
+        memory.look_decisions = [*memory.look_decisions, decision]
+        memory.views = [*memory.views, view.viewpoint]
+        memory.look_camera_poses = [*memory.look_camera_poses, view.X_WC]
+        self._start_view(memory, t, len(memory.views) - 1)
+        return True
+
     def _target_estimate_W(self, context: Context) -> np.ndarray | None:
         """The fitted model's center when the fit holds, else the segment's centroid, else None."""
         if self._fit_port.HasValue(context):
@@ -73,6 +106,7 @@ class ActiveLookHandlers:
             memory.q_standing = np.array(q_now)
             memory.views, memory.look_camera_poses, memory.look_decisions = [], [], []
         memory.look_round_start = len(memory.views)
+        memory.look_search_queue = None
         memory.look_estimates = []
         memory.look_stop_reason = ""
         self._next_active_view(context, memory, t)
@@ -133,6 +167,8 @@ class ActiveLookHandlers:
                 "pitch_offset_deg": viewpoint.pitch_offset_deg,
                 "head_pan_rad": viewpoint.head_pan_rad, "head_tilt_rad": viewpoint.head_tilt_rad,
             }
+        if reason and estimate is None and self._search_next(memory, t, decision):
+            return
         memory.look_decisions = [*memory.look_decisions, decision]
         if reason:
             memory.look_stop_reason = reason

@@ -9,8 +9,9 @@ inside the bin, carried sideways to free floor the map shows
 the way a reach planned for the set-down pose would go in, the arm returns to the standing
 posture, and the look-around starts again. It never goes to the tote. Each move is recorded in
 ``PickMemory.declutter_moves`` (the item's label, the shift, the finger gap on it, and how it
-ended); a move that cannot be planned is recorded with why and the pick goes on to plan the
-target (which then fails ``target_not_found``).
+ended: ``moved``, or ``empty_grip`` when the fingers closed on nothing); a move that cannot be
+planned is recorded with why, and the pick goes on to plan the target (which then fails
+``target_not_found``).
 """
 
 import dataclasses
@@ -174,7 +175,9 @@ class DeclutterHandlers:
             q_home = with_base_of(memory.q_standing, q_out[-1], self._base_indices)
             memory.trajectory = self._trajectory(t, [*q_out, q_home, memory.q_standing])
         elif phase == DeclutterPhase.RETRACT and t >= memory.trajectory.end_time():
-            memory.declutter_moves[-1]["outcome"] = "moved"
+            # Fingers closed to nothing carried nothing: the item is where it was.
+            held = memory.declutter_moves[-1]["finger_gap_m"] > config.empty_gap_m
+            memory.declutter_moves[-1]["outcome"] = "moved" if held else "empty_grip"
             memory.log.append((t, "declutter move done: looking again"))
             memory.plan, memory.declutter_plans = None, None
             memory.gripper = GripperRamp.hold(take.grasp.finger_open_m)

@@ -94,7 +94,8 @@ class PickMemory:
             ``look_estimates`` the target's estimate after each view; ``q_standing`` where the
             robot stood when it began (it steps back there to reach); ``look_camera_poses`` the
             camera's pose at each view taken; ``look_round_start`` the first view of the current
-            look-around (a declutter move starts another).
+            look-around (a declutter move starts another); ``look_search_queue`` the fixed views
+            left to search while the target is not found (None before the search).
         declutter_moves: Each declutter move: the item moved, where to, and how it went.
 
     The rest is the state machine's own: the commanded ``trajectory`` and ``gripper`` ramp, the
@@ -132,6 +133,7 @@ class PickMemory:
     look_stop_reason: str = ""
     look_camera_poses: list[RigidTransform] = dataclasses.field(default_factory=list)
     look_round_start: int = 0
+    look_search_queue: list | None = None
     declutter_phase: DeclutterPhase = DeclutterPhase.APPROACH
     declutter_plans: tuple | None = None
     declutter_moves: list[dict] = dataclasses.field(default_factory=list)

@@ -156,8 +156,10 @@ def test_look_around_visits_every_view_and_captures_each_once():
 
 
 def _active_alone(active, points_W=None, centroid_W=None):
-    """The controller alone with an active look-around over an empty map of bin_I."""
-    look = LookAroundConfig(mode="active", settle_before_view_s=0.1, active=active)
+    """The controller alone with an active look-around over an empty map of bin_I (fixed views,
+    for its search: 2 heights x 2 pitches)."""
+    look = LookAroundConfig(mode="active", settle_before_view_s=0.1, active=active,
+                            standing_heights_lowered_m=[0.1, 0.0], head_pitch_offsets_deg=[0, 15])
     box = bin_inner_box_W("bin_I", RigidTransform())
     alone = Alone(
         PickingControllerConfig(localize_shelf=False, capture_s=0.1), points_W, centroid_W,
@@ -182,7 +184,8 @@ def _camera_positions(alone, views):
 
 def test_active_look_around_spends_its_budget_when_the_target_is_never_seen():
     active = ActiveLookConfig(max_views=3, min_views=2, base_shifts_m=[-0.1, 0.0],
-                              squat_m=[-0.1, 0.0], head_pitch_offsets_deg=[0.0, 10.0])
+                              squat_m=[-0.1, 0.0], head_pitch_offsets_deg=[0.0, 10.0],
+                              search_fixed_views=False)
     alone = _active_alone(active)
     alone.simulator.Initialize()
     memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH}, 30.0)
@@ -198,6 +201,21 @@ def test_active_look_around_spends_its_budget_when_the_target_is_never_seen():
             moved = np.linalg.norm(poses[i].translation() - poses[j].translation())
             turned = poses[i].rotation().matrix()[:, 2] @ poses[j].rotation().matrix()[:, 2]
             assert moved > 0.02 or turned < np.cos(np.deg2rad(4.0))
+
+
+def test_active_look_around_searches_the_fixed_views_before_it_gives_up():
+    active = ActiveLookConfig(max_views=2, min_views=2, base_shifts_m=[-0.1],
+                              squat_m=[-0.15], head_pitch_offsets_deg=[0.0, 10.0])
+    alone = _active_alone(active)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH}, 60.0)
+    assert memory.failure_reason == TARGET_NOT_FOUND
+    searched = [d for d in memory.look_decisions if "search" in d]
+    # The 4 fixed views, from the standing point, none near the two taken beside it.
+    assert len(searched) == 4 and len(memory.views) == 6
+    assert [d["search"]["left"] for d in searched] == [3, 2, 1, 0]
+    assert all(view.base_xy_m == tuple(alone.q[:2]) for view in memory.views[2:])
+    assert memory.look_stop_reason == VIEW_BUDGET
 
 
 def test_active_look_around_stops_once_the_seen_target_settles():
