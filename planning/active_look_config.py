@@ -50,7 +50,8 @@ class ActiveLookConfig:
         max_declutter_moves: When the look-around ends without the target (or with fewer than
             ``sliver_voxels`` of it), the item hiding the most of the unseen bin is moved aside
             within the bin and the look-around starts again, at most this many times (0: never).
-        sliver_voxels: Fewer target voxels than this count as not found, for the declutter.
+        sliver_voxels: Fewer occupied target voxels than this (a sliver: too few for the model
+            fit) count as not found, for the search and the declutter.
         set_down_clearance_m: A moved item is set down this far from the bin's walls at least.
     """
 

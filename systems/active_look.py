@@ -167,15 +167,18 @@ class ActiveLookHandlers:
                 "pitch_offset_deg": viewpoint.pitch_offset_deg,
                 "head_pan_rad": viewpoint.head_pan_rad, "head_tilt_rad": viewpoint.head_tilt_rad,
             }
-        if reason and estimate is None and self._search_next(memory, t, decision):
+        # Only a sliver of the target (fewer voxels than the model fit needs) is not found yet.
+        shell_voxels = len(label_map.occupied_flat_indices(self._target_label))
+        hidden = estimate is None or shell_voxels < active.sliver_voxels
+        decision["target_voxels"] = shell_voxels
+        if reason and hidden and self._search_next(memory, t, decision):
             return
         memory.look_decisions = [*memory.look_decisions, decision]
         if reason:
             memory.look_stop_reason = reason
             memory.log.append((t, f"look-around stops after {views_taken} views: {reason}"))
             memory.view_index = -1
-            num_target_voxels = 0 if segment_W is None else len(segment_W)
-            if self._declutter_wanted(memory, estimate, num_target_voxels) and (
+            if self._declutter_wanted(memory, hidden) and (
                 self._start_declutter(context, memory, t, label_map)
             ):
                 return

@@ -45,10 +45,9 @@ _MAX_TAKE_PLANS = 4
 class DeclutterHandlers:
     """DECLUTTER (see the module docstring)."""
 
-    def _declutter_wanted(self, memory: PickMemory, estimate, num_target_voxels: int) -> bool:
-        active = self._look_around.active
-        hidden = estimate is None or num_target_voxels < active.sliver_voxels
-        return hidden and len(memory.declutter_moves) < active.max_declutter_moves
+    def _declutter_wanted(self, memory: PickMemory, hidden: bool) -> bool:
+        """The target not found (or only a sliver) and a move left."""
+        return hidden and len(memory.declutter_moves) < self._look_around.active.max_declutter_moves
 
     def _start_declutter(self, context: Context, memory: PickMemory, t: float, label_map) -> bool:
         """Plans the move; True when it started (DECLUTTER), False when it cannot be planned

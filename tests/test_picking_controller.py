@@ -156,8 +156,8 @@ def test_look_around_visits_every_view_and_captures_each_once():
 
 
 def _active_alone(active, points_W=None, centroid_W=None):
-    """The controller alone with an active look-around over an empty map of bin_I (fixed views,
-    for its search: 2 heights x 2 pitches)."""
+    """The controller alone with an active look-around over a map of bin_I, empty but for the
+    target's points when given (fixed views, for its search: 2 heights x 2 pitches)."""
     look = LookAroundConfig(mode="active", settle_before_view_s=0.1, active=active,
                             standing_heights_lowered_m=[0.1, 0.0], head_pitch_offsets_deg=[0, 15])
     box = bin_inner_box_W("bin_I", RigidTransform())
@@ -166,8 +166,13 @@ def _active_alone(active, points_W=None, centroid_W=None):
         look_around=look, target_label=TARGET_LABEL,
         camera_intrinsics=CameraIntrinsics.from_fov_y(160, 120, np.deg2rad(45.0)),
     )
-    empty = LabelOccupancyMap(box.X_ShelfBin, box.size_m, LabelMapConfig(voxel_size_m=0.01))
-    alone.controller.GetInputPort("map").FixValue(alone.context, empty)
+    label_map = LabelOccupancyMap(box.X_ShelfBin, box.size_m, LabelMapConfig(voxel_size_m=0.01))
+    if points_W is not None:  # the target's voxels in the map too
+        voxels = np.unique(label_map.grid.points_to_voxels(points_W)[0])
+        delta = np.zeros((len(voxels), label_map.num_channels), np.float32)
+        delta[:, label_map.channel_of(TARGET_LABEL)] = 3.0
+        label_map.add_hit_log_odds(voxels, delta)
+    alone.controller.GetInputPort("map").FixValue(alone.context, label_map)
     return alone
 
 
