@@ -65,6 +65,7 @@ def _finite(values) -> list[float]:
 def summary(rows: dict[str, dict]) -> dict:
     """The mode's figures over its scenes (medians over the scenes that have the figure)."""
     n = len(rows)
+    look_around_s = _finite(row["look_around_s"] for row in rows.values())
 
     def median(key):
         values = _finite(row[key] for row in rows.values())
@@ -76,8 +77,7 @@ def summary(rows: dict[str, dict]) -> dict:
         "target_found": sum(row["target_found"] for row in rows.values()),
         "median_views": median("views"),
         "median_look_around_s": median("look_around_s"),
-        "mean_look_around_s": statistics.fmean(_finite(r["look_around_s"] for r in rows.values()))
-        if _finite(r["look_around_s"] for r in rows.values()) else None,
+        "mean_look_around_s": statistics.fmean(look_around_s) if look_around_s else None,
         "median_box_iou": median("box_iou"),
         "median_centroid_error_m": median("centroid_error_m"),
         "declutter_moves": sum(row["declutter_moves"] for row in rows.values()),

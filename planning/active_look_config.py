@@ -11,7 +11,8 @@ import math
 from shelfpick.models.humanoid import SQUAT_RANGE_M
 from shelfpick.planning.view_information import ViewInformationConfig
 
-_MAX_PITCH_OFFSET_DEG = 60.0
+MAX_PITCH_OFFSET_DEG = 60.0
+"""Largest head pitch offset (deg) a look-around view may take about its aiming pitch."""
 _MAX_BASE_SHIFT_M = 0.20
 
 
@@ -82,7 +83,7 @@ class ActiveLookConfig:
         """Raises ValueError naming the first bad field and its value."""
         lists = (
             ("squat_m", SQUAT_RANGE_M[0], SQUAT_RANGE_M[1]),
-            ("head_pitch_offsets_deg", -_MAX_PITCH_OFFSET_DEG, _MAX_PITCH_OFFSET_DEG),
+            ("head_pitch_offsets_deg", -MAX_PITCH_OFFSET_DEG, MAX_PITCH_OFFSET_DEG),
             ("base_shifts_m", -_MAX_BASE_SHIFT_M, _MAX_BASE_SHIFT_M),
         )
         for name, low, high in lists:

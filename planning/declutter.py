@@ -17,6 +17,7 @@ import numpy as np
 import scipy.ndimage
 from pydrake.math import RigidTransform
 
+from shelfpick.planning.grasp import GraspDecision
 from shelfpick.planning.view_information import MapGrid
 
 NO_LABEL = -1
@@ -179,7 +180,25 @@ def set_down_shift(
     return None
 
 
+def width_axis_W(grid: MapGrid) -> np.ndarray:
+    """The grid box's y axis in world: the bin's width, along which items are set down."""
+    return np.asarray(grid.X_WBox, dtype=np.float64)[:3, 1]
+
+
 def shifted_pose(X_WTool: RigidTransform, grid: MapGrid, shift_m: float) -> RigidTransform:
     """``X_WTool`` moved ``shift_m`` along the grid box's y axis (the bin's width)."""
-    R_WBox, _, _ = _box_frame(grid)
-    return RigidTransform(X_WTool.rotation(), X_WTool.translation() + shift_m * R_WBox[:, 1])
+    return RigidTransform(X_WTool.rotation(), X_WTool.translation() + shift_m * width_axis_W(grid))
+
+
+def shifted_grasp(grasp: GraspDecision, grid: MapGrid, shift_m: float) -> GraspDecision:
+    """The grasp moved ``shift_m`` along the bin's width: where the item is set down (a reach
+    planned to it is the set-down's way in and out)."""
+    offset_W = shift_m * width_axis_W(grid)
+    moved = {
+        name: getattr(grasp, name) + offset_W
+        for name in ("p_WToolAbove", "p_WToolPregrasp", "p_WToolEntry")
+        if getattr(grasp, name) is not None
+    }
+    return dataclasses.replace(
+        grasp, X_WToolGrasp=shifted_pose(grasp.X_WToolGrasp, grid, shift_m), **moved
+    )

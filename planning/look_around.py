@@ -27,15 +27,12 @@ from shelfpick.models.humanoid import (
     SQUAT_RANGE_M,
 )
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W, checkerboard_corners_Shelf
-from shelfpick.planning.active_look_config import ActiveLookConfig
+from shelfpick.planning.active_look_config import MAX_PITCH_OFFSET_DEG, ActiveLookConfig
 
 LOOK_AROUND_MODES = ("fixed", "active")
 
 _AIM_ITERATIONS = 12
 _AIM_TOLERANCE_RAD = 1e-9
-
-
-_MAX_PITCH_OFFSET_DEG = 60.0
 
 
 def _check_views(
@@ -59,10 +56,10 @@ def _check_views(
             f"{prefix}.head_pitch_offsets_deg must not be empty, got {head_pitch_offsets_deg!r}"
         )
     for index, value in enumerate(head_pitch_offsets_deg):
-        if not (math.isfinite(value) and abs(value) <= _MAX_PITCH_OFFSET_DEG):
+        if not (math.isfinite(value) and abs(value) <= MAX_PITCH_OFFSET_DEG):
             raise ValueError(
                 f"{prefix}.head_pitch_offsets_deg[{index}] must be finite and within "
-                f"+-{_MAX_PITCH_OFFSET_DEG:g} deg, got {value!r}"
+                f"+-{MAX_PITCH_OFFSET_DEG:g} deg, got {value!r}"
             )
 
 
@@ -193,6 +190,20 @@ def look_around_viewpoints(
     return _viewpoints_at(plant, humanoid, q_standing, bin_aim_point_W(X_WShelf, bin_name), config)
 
 
+def checked_q_standing(
+    plant: MultibodyPlant, humanoid: ModelInstanceIndex, q_standing: np.ndarray
+) -> np.ndarray:
+    """``q_standing`` as a float array of the humanoid's positions; ValueError naming its shape
+    otherwise."""
+    q_standing = np.asarray(q_standing, dtype=float)
+    if q_standing.shape != (plant.num_positions(humanoid),):
+        raise ValueError(
+            f"q_standing must have shape ({plant.num_positions(humanoid)},), got "
+            f"{q_standing.shape}"
+        )
+    return q_standing
+
+
 def _viewpoints_at(
     plant: MultibodyPlant,
     humanoid: ModelInstanceIndex,
@@ -200,12 +211,7 @@ def _viewpoints_at(
     p_WAim: np.ndarray,
     config: LookAroundConfig,
 ) -> list[Viewpoint]:
-    q_standing = np.asarray(q_standing, dtype=float)
-    if q_standing.shape != (plant.num_positions(humanoid),):
-        raise ValueError(
-            f"q_standing must have shape ({plant.num_positions(humanoid)},), got "
-            f"{q_standing.shape}"
-        )
+    q_standing = checked_q_standing(plant, humanoid, q_standing)
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, humanoid, q_standing)
     squat = plant.GetJointByName(SQUAT_JOINT, humanoid)

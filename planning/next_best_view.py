@@ -27,15 +27,14 @@ from shelfpick.planning.look_around import (
     LookAroundConfig,
     Viewpoint,
     aim_head,
+    checked_q_standing,
     clamp_to_limits,
     look_around_viewpoints,
 )
 from shelfpick.planning.trajectories import segment_durations_s
 from shelfpick.planning.view_information import (
-    MapGrid,
     VoxelInformation,
     view_gain,
-    voxel_information,
 )
 
 CONVERGED = "converged"
@@ -81,12 +80,7 @@ def candidate_views(
         ValueError: on a bad config or ``q_standing`` size.
     """
     config.validate()
-    q_standing = np.asarray(q_standing, dtype=float)
-    if q_standing.shape != (plant.num_positions(humanoid),):
-        raise ValueError(
-            f"q_standing must have shape ({plant.num_positions(humanoid)},), got "
-            f"{q_standing.shape}"
-        )
+    q_standing = checked_q_standing(plant, humanoid, q_standing)
     context = plant.CreateDefaultContext()
     joints = {name: plant.GetJointByName(name, humanoid) for name in (*BASE_JOINTS[:2],
                                                                       SQUAT_JOINT, *HEAD_JOINTS)}
@@ -146,7 +140,7 @@ def search_views(
         look_around: The scenario's look-around (its fixed views; ``active`` for the separation).
         taken_X_WC: The camera poses of the views taken.
     """
-    q_standing = np.asarray(q_standing, dtype=float)
+    q_standing = checked_q_standing(plant, humanoid, q_standing)
     context = plant.CreateDefaultContext()
     camera_frame = plant.GetFrameByName(CAMERA_FRAME, humanoid)
     plant.SetPositions(context, humanoid, q_standing)
@@ -203,7 +197,6 @@ def choose_next_view(
     config: ActiveLookConfig,
     p_WTarget: np.ndarray | None = None,
     taken_X_WC: tuple[RigidTransform, ...] = (),
-    segment_points_W: np.ndarray | None = None,
 ) -> ViewChoice | None:
     """Scores the candidates and returns the best, or None when none is left.
 
@@ -215,9 +208,8 @@ def choose_next_view(
         speed_fraction: The fraction of the limits trajectories use.
         rays_C: (3, R) unit ray directions of the camera.
         config: The active settings (motion cost, information settings).
-        p_WTarget: The believed target center the information was weighted by (for the
-            remaining fraction's all-unknown map), with ``segment_points_W``; None while the
-            target has not been seen (the search's motion cost applies).
+        p_WTarget: The believed target center; None while the target has not been seen (the
+            search's motion cost applies).
         taken_X_WC: The camera poses of the views taken: candidates near one of them (within
             ``min_separation_m`` and ``min_separation_deg``) are not scored.
     """
@@ -244,7 +236,7 @@ def choose_next_view(
     scores = normalized - motion_cost * moves
     best = int(np.argmax(scores))
     chosen = indices[best]
-    blank = _unknown_information(info.grid, config, p_WTarget, segment_points_W)
+    blank = info.knowing_nothing(config.information)
     potential = view_gain(blank, candidates[chosen].X_WC, rays_C, max_range_m)
     return ViewChoice(
         index=chosen, gain=float(gains[best]), score=float(scores[best]),
@@ -259,20 +251,6 @@ def _near(X_WA: RigidTransform, X_WB: RigidTransform, config: ActiveLookConfig) 
     cosine = float(X_WA.rotation().matrix()[:, 2] @ X_WB.rotation().matrix()[:, 2])
     angle_deg = float(np.rad2deg(np.arccos(np.clip(cosine, -1.0, 1.0))))
     return distance_m < config.min_separation_m and angle_deg < config.min_separation_deg
-
-
-def _unknown_information(
-    grid: MapGrid, config: ActiveLookConfig, p_WTarget: np.ndarray | None,
-    segment_points_W: np.ndarray | None,
-) -> VoxelInformation:
-    num_voxels = int(np.prod(grid.shape))
-    blank = dataclasses.replace(
-        grid,
-        occupancy_log_odds=np.zeros(num_voxels, np.float32),
-        target_log_odds=np.zeros(num_voxels, np.float32),
-        observed=np.zeros(num_voxels, bool),
-    )
-    return voxel_information(blank, config.information, p_WTarget, segment_points_W)
 
 
 def stop_reason(

@@ -139,11 +139,23 @@ class VoxelInformation:
         information: (V,) float32 weighted information of each voxel (see the module docstring).
         occlusion: (V,) float32 probability that each voxel stops a ray.
         grid: The map's grid.
+        weights: (V,) float32 prior weight of each voxel (:func:`prior_weights`).
     """
 
     information: np.ndarray
     occlusion: np.ndarray
     grid: MapGrid
+    weights: np.ndarray
+
+    def knowing_nothing(self, config: ViewInformationConfig) -> "VoxelInformation":
+        """The same grid and weights on a map that never observed a voxel (what a view could
+        gain at most)."""
+        return VoxelInformation(
+            information=self.weights,
+            occlusion=np.full_like(self.occlusion, config.unknown_occlusion),
+            grid=self.grid,
+            weights=self.weights,
+        )
 
     @property
     def total(self) -> float:
@@ -224,12 +236,12 @@ def voxel_information(
     doubt = np.where(observed, doubt, 1.0)
     occupancy = 1.0 / (1.0 + np.exp(-best_log_odds))
     occlusion = np.where(observed, np.where(occupied, occupancy, 0.0), config.unknown_occlusion)
+    weights = prior_weights(grid, p_WTarget, config, segment_points_W)
     return VoxelInformation(
-        information=(
-            doubt * prior_weights(grid, p_WTarget, config, segment_points_W)
-        ).astype(np.float32),
+        information=(doubt * weights).astype(np.float32),
         occlusion=occlusion.astype(np.float32),
         grid=grid,
+        weights=weights,
     )
 
 

@@ -144,7 +144,7 @@ class ActiveLookHandlers:
             )
             choice = choose_next_view(
                 info, candidates, q_now, self._velocity_limits, self._config.speed_fraction,
-                self._rays_C, active, estimate, tuple(memory.look_camera_poses), segment_W,
+                self._rays_C, active, estimate, tuple(memory.look_camera_poses),
             )
         round_index = len(memory.declutter_moves)
         reference = next(

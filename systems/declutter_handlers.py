@@ -14,15 +14,18 @@ planned is recorded with why, and the pick goes on to plan the target (which the
 ``target_not_found``).
 """
 
-import dataclasses
-
 import numpy as np
 from pydrake.systems.framework import Context
 
 from shelfpick.models.catalog import BACKGROUND_LABEL
 from shelfpick.models.humanoid import SQUAT_JOINT
 from shelfpick.perception.label_map import NO_LABEL
-from shelfpick.planning.declutter import find_occluder, set_down_shift, shifted_pose
+from shelfpick.planning.declutter import (
+    find_occluder,
+    set_down_shift,
+    shifted_grasp,
+    width_axis_W,
+)
 from shelfpick.planning.grip import finger_gap_m
 from shelfpick.planning.pick_plan import (
     approach_waypoints,
@@ -113,7 +116,7 @@ class DeclutterHandlers:
             tried.add(name)
             # The open fingers stand beside the item along the closing axis (the tool's +y).
             closing_W = take.grasp.X_WToolGrasp.rotation().matrix()[:, 1]
-            across = abs(float(closing_W @ grid_axis_y(grid)))
+            across = abs(float(closing_W @ width_axis_W(grid)))
             finger_room_m = max(0.0, take.grasp.finger_open_m - 0.5 * take.grasp.item_width_m)
             shift_m = set_down_shift(
                 grid, labels, occluder.label, active.set_down_clearance_m + across * finger_room_m,
@@ -134,15 +137,7 @@ class DeclutterHandlers:
     def _plan_set_down(self, model, take, grid, shift_m: float, q_plan: np.ndarray):
         """The reach that would grasp the item where it is to be set down (the set-down's way
         in and out)."""
-        grasp = take.grasp
-        shifted = {
-            name: getattr(grasp, name) + shift_m * grid_axis_y(grid)
-            for name in ("p_WToolAbove", "p_WToolPregrasp", "p_WToolEntry")
-            if getattr(grasp, name) is not None
-        }
-        set_down = dataclasses.replace(
-            grasp, X_WToolGrasp=shifted_pose(grasp.X_WToolGrasp, grid, shift_m), **shifted
-        )
+        set_down = shifted_grasp(take.grasp, grid, shift_m)
         put = plan_reach(model, q_plan, set_down, set_down.p_WToolPregrasp, self._config.reach)
         check_plan_path(model, put, q_plan, self._base_indices)
         return put
@@ -182,8 +177,3 @@ class DeclutterHandlers:
             memory.gripper = GripperRamp.hold(take.grasp.finger_open_m)
             self._set_mode(memory, t, PickMode.LOOK_AROUND)
             self._start_active_look(context, memory, t)
-
-
-def grid_axis_y(grid) -> np.ndarray:
-    """The map box's y axis in world (the bin's width)."""
-    return np.asarray(grid.X_WBox, dtype=float)[:3, 1]
