@@ -16,6 +16,12 @@ def finger_gap_m(q: np.ndarray, finger_indices: Sequence[int]) -> float:
     return float(sum(q[index] for index in finger_indices))
 
 
+def fingers_settled(v: np.ndarray, finger_indices: Sequence[int], speed_mps: float) -> bool:
+    """Returns whether every finger of ``finger_indices`` moves slower than ``speed_mps`` in the
+    joint velocities ``v``."""
+    return all(abs(float(v[index])) <= speed_mps for index in finger_indices)
+
+
 def empty_grip_detail(gap_m: float, empty_gap_m: float) -> str:
     """Returns why the closed fingers hold nothing ("" when they hold something).
 
@@ -97,6 +103,7 @@ __all__ = [
     "after_retries_detail",
     "empty_grip_detail",
     "finger_gap_m",
+    "fingers_settled",
     "no_contact_detail",
     "slip_detail",
     "wide_grip_detail",

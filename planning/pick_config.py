@@ -30,6 +30,9 @@ class PickingControllerConfig:
         speed_fraction: The fraction of the joint velocity limits trajectories use.
         close_s: Time to close the fingers.
         grip_check_s: Hold after closing before the grip is judged.
+        grip_settle_speed_mps: The grip is judged once no finger moves faster than this (fingers
+            still pushing an item that turns or slides away have not found their hold yet).
+        grip_settle_max_s: The longest the judgement waits for the fingers to settle.
         release_s: Time to open the fingers over the tote, and wait.
         empty_gap_m: A finger gap (both fingers) below this after closing means nothing is held.
         drop_gap_m: The gap closing this much while carrying means the item slipped out (a
@@ -72,6 +75,8 @@ class PickingControllerConfig:
     speed_fraction: float = 0.4
     close_s: float = 0.8
     grip_check_s: float = 0.4
+    grip_settle_speed_mps: float = 0.003
+    grip_settle_max_s: float = 1.0
     release_s: float = 1.0
     empty_gap_m: float = 0.008
     drop_gap_m: float = 0.025
@@ -97,7 +102,8 @@ class PickingControllerConfig:
         Args:
             prefix: How the message names this config.
         """
-        for name in ("capture_s", "close_s", "grip_check_s", "release_s", "empty_gap_m",
+        for name in ("capture_s", "close_s", "grip_check_s", "grip_settle_speed_mps",
+                     "grip_settle_max_s", "release_s", "empty_gap_m",
                      "drop_gap_m", "wide_grip_tolerance_m", "contact_tolerance_m",
                      "place_check_settle_s",
                      "place_check_min_pixels"):

@@ -4,11 +4,13 @@ declares the ports and the memory these use; split out so each module stays one 
 
 What the robot senses is its own finger joints and the head camera:
 
-* GRASP: fingers that reached their command touched nothing (the item is narrower than planned
-  along the closing axis, or elsewhere): they close further, a squeeze at a time, until they stop
-  on something (``max_recloses``). Then: the fingers closed to nothing (``grasp_failed``), or
-  stopped wider than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something
-  else): open, back out along the way in, and plan again without that candidate
+* GRASP: the grip is judged once the fingers have settled (``grip_settle_speed_mps``): fingers
+  still pushing an item that turns away have not found their hold. Fingers that reached their
+  command touched nothing (the item is narrower than planned along the closing axis, or
+  elsewhere): they close further, a squeeze at a time, until they stop on something
+  (``max_recloses``). Then: the fingers closed to nothing (``grasp_failed``), or stopped wider
+  than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something else): open,
+  back out along the way in to where the reach began, and plan again without that candidate
   (``max_grasp_attempts`` in all), then ``grasp_failed``.
 * LIFT / RETRACT: the gap closing by ``drop_gap_m`` means the item slipped back into its bin:
   grasp again from the same plan (``drop_retries``), then ``dropped``.
@@ -27,6 +29,7 @@ from shelfpick.planning.grip import (
     after_retries_detail,
     empty_grip_detail,
     finger_gap_m,
+    fingers_settled,
     no_contact_detail,
     slip_detail,
     wide_grip_detail,
@@ -54,7 +57,13 @@ class HoldAndPlaceHandlers:
 
     def _handle_grasp(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
         config = self._config
-        if t < memory.phase_start_s + config.close_s + config.grip_check_s:
+        judge_s = memory.phase_start_s + config.close_s + config.grip_check_s
+        if t < judge_s:
+            return
+        settled = fingers_settled(
+            self._v_measured(context), self._fingers[memory.arm], config.grip_settle_speed_mps
+        )
+        if not settled and t < judge_s + config.grip_settle_max_s:
             return
         gap = finger_gap_m(q, self._fingers[memory.arm])
         empty = empty_grip_detail(gap, config.empty_gap_m)
@@ -107,7 +116,11 @@ class HoldAndPlaceHandlers:
         memory.gripper = memory.gripper.toward(
             t, memory.plan.grasp.finger_open_m, self._config.close_s
         )
-        self._replan_after(memory, t, retract_waypoints(memory.plan, q_now))
+        # Out of the bin, then back where the first plan started: a posture the next plan's way
+        # in is checked from (from the failed pre-grasp, a new one may sweep through the lip).
+        self._replan_after(
+            memory, t, [*retract_waypoints(memory.plan, q_now), memory.q_before_reach]
+        )
 
     def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray]) -> None:
         """Moves through ``waypoints``, then plans again (PLAN_REACH waits for the motion)."""

@@ -243,6 +243,9 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
     def _q_measured(self, context: Context) -> np.ndarray:
         return np.asarray(self._state_port.Eval(context))[: self._num_q]
 
+    def _v_measured(self, context: Context) -> np.ndarray:
+        return np.asarray(self._state_port.Eval(context))[self._num_q :]
+
     def _trajectory(self, t: float, waypoints: list[np.ndarray]) -> PiecewisePolynomial:
         return joint_trajectory(
             np.array(waypoints), self._velocity_limits, start_time_s=t,

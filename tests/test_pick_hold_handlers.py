@@ -104,6 +104,36 @@ def test_fingers_that_touch_nothing_close_further_until_they_stop_on_the_item(du
     assert memory.grip_gap_m == pytest.approx(2 * commanded_m - squeeze_m)
 
 
+def test_the_grip_is_judged_once_the_fingers_have_settled(dumbbell):
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit)
+    memory = until_grasp(alone)
+    config = alone.controller._config
+    held_m = memory.plan.grasp.item_width_m / 2
+    # Still closing on an item that turns away: no judgement while a finger moves.
+    alone.set_fingers(memory.arm, held_m, speed_mps=-0.01)
+    t_judge = memory.phase_start_s + config.close_s + config.grip_check_s
+    alone.simulator.AdvanceTo(t_judge + config.grip_settle_max_s / 2)
+    assert alone.controller.memory(alone.context).mode == PickMode.GRASP
+    # Settled where it holds: judged held.
+    alone.set_fingers(memory.arm, held_m)
+    memory = alone.advance_until({PickMode.LIFT, PickMode.PLAN_REACH, PickMode.FAILED}, 30.0)
+    assert memory.mode == PickMode.LIFT
+    assert memory.grasp_attempts[-1]["result"] == "held"
+
+
+def test_fingers_that_never_settle_are_judged_after_the_longest_wait(dumbbell):
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit)
+    memory = until_grasp(alone)
+    config = alone.controller._config
+    alone.set_fingers(memory.arm, memory.plan.grasp.item_width_m / 2, speed_mps=-0.01)
+    t_judge = memory.phase_start_s + config.close_s + config.grip_check_s
+    memory = alone.advance_until({PickMode.LIFT, PickMode.PLAN_REACH, PickMode.FAILED}, 30.0)
+    assert memory.mode == PickMode.LIFT
+    assert memory.phase_start_s >= t_judge + config.grip_settle_max_s - 1e-6
+
+
 def carry_to_release(alone: Alone, t_max: float):
     memory = until_grasp(alone)
     alone.set_fingers(memory.arm, memory.plan.grasp.item_width_m / 2)

@@ -124,7 +124,7 @@ def test_an_item_wider_than_the_gripper_is_reach_infeasible(robot):
     q, base = robot
     box = bin_inner_box_W("bin_H", RigidTransform())
     centroid = box.X_ShelfBin.translation() + [0.0, 0.0, -box.half_size_m[2] + 0.025]
-    points = box_points(centroid, (0.10, 0.24, 0.05))
+    points = box_points(centroid, (0.22, 0.24, 0.05))
     with pytest.raises(ReachPlanError) as info:
         plan_pick(points, centroid, RigidTransform(), "bin_H", OrderedPlace(), q, base)
     assert info.value.reason == REACH_INFEASIBLE

@@ -87,11 +87,13 @@ class Alone:
         )
         c.GetInputPort("fusion_stats").FixValue(self.context, None)
 
-    def set_fingers(self, arm, opening_m):
+    def set_fingers(self, arm, opening_m, speed_mps=0.0):
+        v = np.zeros_like(self.q)
         for name in {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}[arm]:
             self.q[self.plant.GetJointByName(name).position_start()] = opening_m
+            v[self.plant.GetJointByName(name).velocity_start()] = speed_mps
         self.controller.GetInputPort("humanoid_state").FixValue(
-            self.context, np.concatenate([self.q, np.zeros_like(self.q)])
+            self.context, np.concatenate([self.q, v])
         )
 
     def advance_until(self, modes, t_max):

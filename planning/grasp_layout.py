@@ -1,0 +1,206 @@
+"""What the grasp candidates share: the target as a box, the candidates' numbers, the bin's
+frame and where the open hand passes (:mod:`shelfpick.planning.grasp_candidates`,
+:mod:`shelfpick.planning.top_pinch`).
+
+Frames: ``*_Bin`` is the bin's inner box frame (x toward the opening, y across, z up).
+"""
+
+import dataclasses
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from shelfpick.models.humanoid import FINGER_LENGTH_M, FINGER_PAD_THICKNESS_M, FINGER_PAD_WIDTH_M
+from shelfpick.planning.finger_room import FingerMargins
+from shelfpick.planning.grasp import GraspConfig
+
+WRIST_RADIUS_M = 0.035  # the wrist yaw link's sphere (models/humanoid.py)
+FRONT_TRIM_CLEARANCE_M = 0.02  # the front trim is 1 cm deep; the hand passes it by another
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetBox:
+    """The target as an oriented box (the fitted model's, or its bounding box's).
+
+    Attributes:
+        X_WItem: The box's pose (its center and axes) in world.
+        size_m: (3,) its extents along its own x, y, z.
+        source: Where it came from (``"model_fit"``), for the record.
+        yaw_symmetric: The item looks the same turned about the vertical (a sphere, a standing
+            cylinder): its horizontal axes are arbitrary, so no closing axis is misaligned.
+    """
+
+    X_WItem: RigidTransform
+    size_m: np.ndarray
+    source: str = "model_fit"
+    yaw_symmetric: bool = False
+
+    def corners_W(self) -> np.ndarray:
+        """(8, 3) the box's corners in world."""
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        return self.X_WItem.multiply((signs * np.asarray(self.size_m) / 2).T).T
+
+
+@dataclasses.dataclass
+class GraspCandidatesConfig:
+    """Tunable numbers of the candidates (meters, degrees).
+
+    Attributes:
+        max_front_yaw_deg: A front pinch's closing axis at most this far from the bin's width.
+        min_finger_margin_m: The least room between an item's face and the finger beside it.
+        wall_clearance_m: Room kept between a finger (or the hand) and a bin wall.
+        top_pinch_score: A top pinch's base score (a front pinch's is 1): it holds the item at
+            its top, and needs room above it.
+        yaw_penalty_per_deg: Score lost per degree of a front pinch's yaw.
+        misalignment_penalty_per_deg: Score lost per degree between the closing axis and the
+            nearest of the item's horizontal axes (across a turned box the pads touch corners).
+        width_penalty_per_m: Score lost per meter of the item's width across the fingers (a
+            narrower grip leaves more room and holds nearer the item's middle).
+        other_arm_penalty: Score lost by the arm on the item's far side.
+        low_pitch_penalty: Score lost by a front pinch pitched only as the forearm needs (see
+            ``_front_candidate``): tried after the usual pitch.
+        blocked_voxel_penalty: Score lost per voxel of another item inside the fingers.
+        max_blocked_voxels: More voxels than this inside the fingers refuse the candidate.
+        top_fingertip_floor_clearance_m: A top pinch's fingertips stay this far above the floor.
+        ceiling_clearance_m: Room kept between the forearm and the bin's ceiling.
+        min_pad_contact_m: Where a pad meets the item's side must be at least this wide in
+            every direction (a strip, as under a top pinch's fingertips on a flat item or on an
+            edge the fingers barely reach, lets the item turn out of the grip).
+        top_tilts_deg: Each top pinch is also laid out with the hand turned this far about the
+            closing axis (each angle, 0 to 60), the wrist toward the opening: the wrist then
+            stands lower, so the pinch fits under a lower ceiling (empty: upright only).
+        tilted_top_penalty: Score lost by a tilted top pinch per degree of its tilt.
+    """
+
+    max_front_yaw_deg: float = 50.0
+    min_finger_margin_m: float = 0.004
+    wall_clearance_m: float = 0.004
+    top_pinch_score: float = 0.6
+    yaw_penalty_per_deg: float = 0.003
+    misalignment_penalty_per_deg: float = 0.01
+    width_penalty_per_m: float = 1.0
+    other_arm_penalty: float = 0.15
+    low_pitch_penalty: float = 0.05
+    blocked_voxel_penalty: float = 0.05
+    max_blocked_voxels: int = 3
+    top_fingertip_floor_clearance_m: float = 0.008
+    ceiling_clearance_m: float = 0.0
+    min_pad_contact_m: float = 0.01
+    top_tilts_deg: list[float] = dataclasses.field(default_factory=lambda: [30.0, 45.0])
+    tilted_top_penalty: float = 0.0005
+
+    def validate(self, prefix: str = "GraspCandidatesConfig") -> None:
+        """Raises ValueError naming the first bad field and its value."""
+        for field in dataclasses.fields(self):
+            if field.name == "top_tilts_deg":
+                continue
+            value = getattr(self, field.name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{prefix}.{field.name} must be >= 0, got {value!r}")
+        if self.max_front_yaw_deg > 60.0:
+            raise ValueError(
+                f"{prefix}.max_front_yaw_deg must be <= 60, got {self.max_front_yaw_deg!r}"
+            )
+        for tilt in self.top_tilts_deg:
+            if not (np.isfinite(tilt) and 0 < tilt <= 60.0):
+                raise ValueError(
+                    f"{prefix}.top_tilts_deg must hold angles in (0, 60], got {tilt!r}"
+                )
+
+
+@dataclasses.dataclass(frozen=True)
+class BinFrame:
+    """The target bin's inner box (``X_WBin``, its half sizes), its lip's height and its
+    opening's extent across, in the bin frame."""
+
+    X_WBin: RigidTransform
+    half_m: np.ndarray
+    lip_z_Bin: float
+    opening_y_Bin: tuple[float, float]
+
+    def entry_y(self, wanted_y: float, hand_half_y: float, clearance_m: float) -> float | str:
+        """The tool's y as the open hand passes the opening (nearest ``wanted_y``), or why the
+        hand does not fit through it."""
+        low = self.opening_y_Bin[0] + hand_half_y + clearance_m
+        high = self.opening_y_Bin[1] - hand_half_y - clearance_m
+        if low > high:
+            width = self.opening_y_Bin[1] - self.opening_y_Bin[0]
+            return (
+                f"the open hand ({2 * hand_half_y:.3f} m across) does not fit through the bin's "
+                f"{width:.3f} m opening"
+            )
+        return float(np.clip(wanted_y, low, high))
+
+    def walls_2d(self, clearance_m: float) -> list[tuple[np.ndarray, float]]:
+        """The bin's side and back walls as half-planes ``n . p_xy <= b`` (no wall in front)."""
+        hx, hy = self.half_m[0], self.half_m[1]
+        return [
+            (np.array([0.0, 1.0]), hy - clearance_m),
+            (np.array([0.0, -1.0]), hy - clearance_m),
+            (np.array([-1.0, 0.0]), hx - clearance_m),
+        ]
+
+
+def finger_margins(grasp_config: GraspConfig, config: GraspCandidatesConfig) -> FingerMargins:
+    """The fingers' margins from the grasp and the candidates' numbers."""
+    return FingerMargins(grasp_config.finger_gap_margin_m, config.min_finger_margin_m,
+                         config.wall_clearance_m)
+
+
+def extent_along(corners: np.ndarray, direction: np.ndarray) -> float:
+    """The extent of ``corners`` (N, 3) along the unit ``direction``."""
+    values = corners @ direction
+    return float(values.max() - values.min())
+
+
+def blocked_voxels(
+    obstacles_Bin: np.ndarray, p_Tool_Bin: np.ndarray, R_BinTool: np.ndarray,
+    opening_m: float, sweep_up_m: float, step_m: float = 0.005,
+) -> int:
+    """Other items' voxels inside either finger's box at the grasp, or in its way down from
+    ``sweep_up_m`` above it (the fingers descend from above the grasp onto it)."""
+    if len(obstacles_Bin) == 0:
+        return 0
+    up_Tool = R_BinTool.T @ np.array([0.0, 0.0, 1.0])
+    blocked = np.zeros(len(obstacles_Bin), dtype=bool)
+    for rise in np.arange(0.0, sweep_up_m + step_m / 2, step_m):
+        local = (obstacles_Bin - p_Tool_Bin) @ R_BinTool - rise * up_Tool  # the pads raised
+        along_y = np.abs(local[:, 1])
+        blocked |= (
+            (along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
+            & (np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2)
+            & (np.abs(local[:, 2]) <= FINGER_LENGTH_M / 2)
+        )
+    return int(np.count_nonzero(blocked))
+
+
+def entry_points(
+    frame: BinFrame, p_toward_Bin: np.ndarray, hand_half_y: float, hand_half_x: float,
+    config: GraspCandidatesConfig, pregrasp_standoff_m: float,
+) -> tuple[np.ndarray, np.ndarray | None] | str:
+    """The pre-grasp in front of the bin and, when the hand must enter elsewhere than in line with
+    ``p_toward_Bin`` (a flange narrows the opening), the entry point just inside it; or why the
+    open hand does not fit through the opening."""
+    y = frame.entry_y(float(p_toward_Bin[1]), hand_half_y, config.wall_clearance_m)
+    if isinstance(y, str):
+        return y
+    z = float(p_toward_Bin[2])
+    p_pregrasp = np.array([frame.half_m[0] + hand_half_x + pregrasp_standoff_m, y, z])
+    if abs(y - p_toward_Bin[1]) < 1e-3:
+        return p_pregrasp, None
+    # Past the front trim (a centimeter deep) before moving sideways.
+    p_entry = np.array([frame.half_m[0] - hand_half_x - FRONT_TRIM_CLEARANCE_M, y, z])
+    return p_pregrasp, p_entry
+
+
+__all__ = [
+    "BinFrame",
+    "FRONT_TRIM_CLEARANCE_M",
+    "GraspCandidatesConfig",
+    "TargetBox",
+    "WRIST_RADIUS_M",
+    "blocked_voxels",
+    "entry_points",
+    "extent_along",
+    "finger_margins",
+]
