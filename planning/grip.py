@@ -74,7 +74,8 @@ def wide_grip_detail(gap_m: float, item_width_m: float, tolerance_m: float) -> s
 
 
 def slip_detail(
-    gap_m: float, grip_gap_m: float, drop_gap_m: float, empty_gap_m: float, during: str
+    gap_m: float, grip_gap_m: float, drop_gap_m: float, empty_gap_m: float, during: str,
+    commanded_gap_m: float = 0.0, command_tolerance_m: float = 0.002,
 ) -> str:
     """Returns how the item slipped out while carried ("" while the grip holds).
 
@@ -84,11 +85,18 @@ def slip_detail(
         drop_gap_m: The gap closing by more than this is a slip.
         empty_gap_m: A gap below this is a slip however it began.
         during: Names the motion (e.g. ``"LIFT"``) in the detail.
+        commanded_gap_m: The gap the fingers are commanded to: fingers that reach it (within
+            ``command_tolerance_m``) press on nothing, however little the gap closed (a loose
+            grip on a light item); 0 skips this check.
+        command_tolerance_m: How near the command counts as reaching it.
     """
-    if gap_m < grip_gap_m - drop_gap_m or gap_m < empty_gap_m:
+    closed = gap_m < grip_gap_m - drop_gap_m or gap_m < empty_gap_m
+    reached_command = commanded_gap_m > 0 and gap_m <= commanded_gap_m + command_tolerance_m
+    if closed or reached_command:
+        reached = f" (their command {commanded_gap_m * 1000:.1f} mm)" * (not closed)
         return (
-            f"the finger gap closed from {grip_gap_m * 1000:.1f} to {gap_m * 1000:.1f} mm "
-            f"during {during}"
+            f"the finger gap closed from {grip_gap_m * 1000:.1f} to {gap_m * 1000:.1f} mm"
+            f"{reached} during {during}"
         )
     return ""
 

@@ -46,8 +46,10 @@ class PickingControllerConfig:
             (from its fitted model) by more than this means the fingers stopped on something
             else (a neighbour, the item's edge), and the grasp failed.
         contact_tolerance_m: After closing, a finger gap within this of the commanded gap means
-            the fingers reached their command without touching anything: they close further
-            from there, by the grasp's squeeze, until they stop on something or close empty.
+            the fingers reached their command without touching anything, or press too lightly
+            to hold the item while it is carried (each with about kp times half this): they
+            close further from there, by the grasp's squeeze, until they stop on something or
+            close empty. A firm grip on a rigid item stops twice the squeeze short.
         max_recloses: How many times one grasp closes further before it is judged.
         max_ik_candidates: How many grasp candidates the reach IK tries at most.
         max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
@@ -83,7 +85,7 @@ class PickingControllerConfig:
     drop_retries: int = 1
     update_period_s: float = 0.01
     wide_grip_tolerance_m: float = 0.025
-    contact_tolerance_m: float = 0.006
+    contact_tolerance_m: float = 0.015
     max_recloses: int = 4
     max_ik_candidates: int = 4
     max_grasp_attempts: int = 2

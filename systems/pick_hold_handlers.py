@@ -230,7 +230,8 @@ class HoldAndPlaceHandlers:
         gap = finger_gap_m(q, self._fingers[memory.arm])
         mode = memory.mode
         detail = slip_detail(
-            gap, memory.grip_gap_m, config.drop_gap_m, config.empty_gap_m, mode.name
+            gap, memory.grip_gap_m, config.drop_gap_m, config.empty_gap_m, mode.name,
+            commanded_gap_m=2 * memory.gripper.to_m,
         )
         if not detail:
             return False

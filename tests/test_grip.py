@@ -46,6 +46,16 @@ def test_a_slip_is_a_closing_beyond_the_settling_of_a_firm_grip():
     )
 
 
+
+def test_fingers_that_reach_their_command_while_carrying_hold_nothing():
+    # A loose grip on a light item: the gap closes only 8 mm, but to the command.
+    assert slip_detail(0.1005, 0.1082, 0.025, 0.008, "PLACE", commanded_gap_m=0.100) == (
+        "the finger gap closed from 108.2 to 100.5 mm (their command 100.0 mm) during PLACE"
+    )
+    # Still pressing 5 mm short of the command: held.
+    assert slip_detail(0.105, 0.1082, 0.025, 0.008, "PLACE", commanded_gap_m=0.100) == ""
+
+
 def test_after_retries_names_the_first_slip_then_the_end():
     detail = after_retries_detail("first", 1, "then this")
     assert detail == "first; after 1 retry grasp(s) then this"
