@@ -104,6 +104,14 @@ SUBCOMMANDS: list[Subcommand] = [
         add_arguments="add_sweep_arguments",
         handler="sweep_command",
     ),
+    Subcommand(
+        name="order",
+        help="APC 2016 pick-task files: --generate N random ones, or check TASK.json and plan "
+        "the order of its targets (plan.json)",
+        module="shelfpick.scenarios.order_cli",
+        add_arguments="add_order_arguments",
+        handler="order_command",
+    ),
     # Append one Subcommand entry per further command, pointing at the module that implements it.
 ]
 
