@@ -38,9 +38,9 @@ class PickingControllerConfig:
         drop_gap_m: The gap closing this much while carrying means the item slipped out (a
             compliant item settles in a firm grip by up to ~13 mm).
         drop_retries: How many times an item that slipped out while lifting or retracting (so it
-            fell back into its bin) is grasped again from the same plan, once no other
-            candidate may be tried (``max_grasp_attempts``), before the pick fails as
-            ``dropped``. A slip on the way to the tote is judged by the place check.
+            fell back into its bin) is grasped again from the same plan before the pick fails as
+            ``dropped``. A slip on the way to the tote is ``dropped`` at once: the item is no
+            longer where the plan grasps.
         update_period_s: The state machine's period.
         wide_grip_tolerance_m: After closing, a finger gap wider than the grasped item's width
             (from its fitted model) by more than this means the fingers stopped on something
@@ -53,9 +53,8 @@ class PickingControllerConfig:
         max_recloses: How many times one grasp closes further before it is judged.
         max_ik_candidates: How many grasp candidates the reach IK tries at most.
         max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
-            backs out and the next candidate is planned; so too after a slip back into the bin
-            on the lift or the retract, and after a carry that left the tote empty without a
-            slip felt (the item never left its bin).
+            backs out and the next candidate is planned; so too after a carry that left the
+            tote empty without a slip felt (the item never left its bin).
         place_check: After the release, withdraw the arm and look into the tote with the head
             camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
             DONE only when the tote holds something the segmenter labels the target, else it

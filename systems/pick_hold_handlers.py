@@ -12,10 +12,8 @@ What the robot senses is its own finger joints and the head camera:
   than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something else): open,
   back out along the way in to where the reach began, and plan again without that candidate
   (``max_grasp_attempts`` in all), then ``grasp_failed``.
-* LIFT / RETRACT: the gap closing by ``drop_gap_m`` (or to the fingers' command) means the item
-  slipped back into its bin: withdraw and plan the next candidate (within
-  ``max_grasp_attempts``); once none is left, grasp again from the same plan
-  (``drop_retries``), then ``dropped``.
+* LIFT / RETRACT: the gap closing by ``drop_gap_m`` means the item slipped back into its bin:
+  grasp again from the same plan (``drop_retries``), then ``dropped``.
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
   tote); the release; then the check: the arm withdraws, the head camera looks into the tote, and
   the pick is DONE only when something the segmenter labels the target lies there
@@ -237,10 +235,7 @@ class HoldAndPlaceHandlers:
         )
         if not detail:
             return False
-        in_bin = mode != PickMode.PLACE
-        if in_bin and len(memory.grasp_attempts) < config.max_grasp_attempts:
-            self._slipped_try_another(memory, t, detail)
-        elif in_bin and memory.drop_retries_used < config.drop_retries:
+        if mode != PickMode.PLACE and memory.drop_retries_used < config.drop_retries:
             self._retry_grasp(memory, t, detail)
         elif mode == PickMode.PLACE and self._place_check_available(context):
             memory.carry_slip_detail = detail
@@ -254,24 +249,6 @@ class HoldAndPlaceHandlers:
         else:
             self._fail(memory, t, DROPPED, detail)
         return True
-
-    def _slipped_try_another(self, memory: PickMemory, t: float, detail: str) -> None:
-        """The item slipped back into its bin: open, withdraw to where the reach began, and
-        plan the next candidate (a grip that slipped once mostly slips again)."""
-        if not memory.first_drop_detail:
-            memory.first_drop_detail = detail
-        last = memory.grasp_attempts[-1]
-        memory.grasp_attempts = [
-            *memory.grasp_attempts[:-1], {**last, "result": f"{last['result']}; slipped: {detail}"}
-        ]
-        memory.log.append((t, f"slipped: {detail}; going back to try another grasp"))
-        q_now, _ = self._commanded_q(memory, t)
-        memory.gripper = memory.gripper.toward(
-            t, memory.plan.grasp.finger_open_m, self._config.close_s
-        )
-        self._replan_after(
-            memory, t, [*retract_waypoints(memory.plan, q_now), memory.q_before_reach]
-        )
 
     def _retry_grasp(self, memory: PickMemory, t: float, detail: str) -> None:
         """The item slipped out into its bin (the robot felt its fingers close): open, go back to

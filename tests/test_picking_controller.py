@@ -268,31 +268,9 @@ def test_fingers_closing_on_nothing_is_grasp_failed(planned):
     assert len(memory.grasp_attempts) == 2
 
 
-def test_a_slip_on_the_lift_plans_the_next_candidate(planned):
-    points, centroid = planned
-    alone = Alone(no_look_config(), points, centroid)
-    alone.simulator.Initialize()
-    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
-    first = memory.grasp_attempts and memory.grasp_attempts[-1]
-    alone.set_fingers("right", 0.075)
-    memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 20.0)
-    assert memory.mode == PickMode.LIFT and not first
-    tried = memory.grasp_attempts[-1]["candidate"]
-    alone.set_fingers("right", 0.06)  # the gap closes by 3 cm: the item slipped back
-    memory = alone.advance_until({PickMode.PLAN_REACH, PickMode.APPROACH, PickMode.FAILED}, 30.0)
-    assert memory.mode == PickMode.PLAN_REACH and memory.drop_retries_used == 0
-    assert memory.grasp_attempts[-1]["result"].startswith("held; slipped: the finger gap closed")
-    # It withdraws to where the reach began and grasps with another candidate.
-    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 60.0)
-    assert memory.mode == PickMode.GRASP, memory.failure_detail
-    planned_now = [c["name"] for c in memory.grasp_candidates if c["outcome"] == "planned"]
-    assert planned_now and planned_now[0] != tried
-
-
 def test_fingers_closing_while_carrying_is_dropped(planned):
     points, centroid = planned
-    # One grasp attempt: a slip is grasped again from the same plan.
-    alone = Alone(no_look_config(max_grasp_attempts=1), points, centroid)
+    alone = Alone(no_look_config(), points, centroid)
     alone.simulator.Initialize()
     memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
     alone.set_fingers("right", 0.075)  # holding the 0.155 m dumbbell
@@ -323,7 +301,7 @@ def test_fingers_closing_while_carrying_is_dropped(planned):
 
 def test_slipped_item_not_found_by_the_retry_is_dropped_not_grasp_failed(planned):
     points, centroid = planned
-    alone = Alone(no_look_config(max_grasp_attempts=1), points, centroid)
+    alone = Alone(no_look_config(), points, centroid)
     alone.simulator.Initialize()
     alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
     alone.set_fingers("right", 0.075)
@@ -363,7 +341,7 @@ def test_a_grip_that_settles_by_a_centimeter_is_no_slip(planned):
 
 def test_without_retries_a_slip_is_dropped_at_once(planned):
     points, centroid = planned
-    alone = Alone(no_look_config(drop_retries=0, max_grasp_attempts=1), points, centroid)
+    alone = Alone(no_look_config(drop_retries=0), points, centroid)
     alone.simulator.Initialize()
     alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
     alone.set_fingers("right", 0.075)
