@@ -226,6 +226,26 @@ def _axis_name(axis_Bin: np.ndarray) -> str:
     return f"the item's axis at {np.degrees(np.arctan2(axis_Bin[0], axis_Bin[1])):+.0f} deg"
 
 
+def _top_layouts(
+    box: TargetBox, frame: BinFrame, axis: np.ndarray, obstacles_Bin: np.ndarray,
+    grasp_config: GraspConfig, config: GraspCandidatesConfig, pregrasp_standoff_m: float,
+    score: float,
+) -> list[tuple]:
+    """The top pinches across ``axis``, upright and at each tilt, as layouts."""
+    layouts = []
+    for tilt_deg in [0.0, *config.top_tilts_deg]:
+        decision, refused, blocked = top_candidate(
+            box, frame, axis, obstacles_Bin, grasp_config, config, pregrasp_standoff_m,
+            tilt_rad=np.deg2rad(tilt_deg),
+        )
+        name = f"top pinch across {_axis_name(axis)}" + f", tilted {tilt_deg:.0f} deg" * bool(
+            tilt_deg
+        )
+        layouts.append((name, TOP, score - config.tilted_top_penalty * tilt_deg, decision,
+                        refused, blocked))
+    return layouts
+
+
 def grasp_candidates(
     box: TargetBox,
     X_WShelf: RigidTransform,
@@ -285,16 +305,8 @@ def grasp_candidates(
                 layouts.append((f"front pinch across {_axis_name(axis)}, low pitch", FRONT,
                                 score - config.low_pitch_penalty, *low[:3]))
         score = config.top_pinch_score - config.misalignment_penalty_per_deg * misalignment
-        for tilt_deg in [0.0, *config.top_tilts_deg]:
-            decision, refused, blocked = top_candidate(
-                box, frame, axis, obstacles_Bin, grasp_config, config, pregrasp_standoff_m,
-                tilt_rad=np.deg2rad(tilt_deg),
-            )
-            name = f"top pinch across {_axis_name(axis)}" + f", tilted {tilt_deg:.0f} deg" * bool(
-                tilt_deg
-            )
-            layouts.append((name, TOP, score - config.tilted_top_penalty * tilt_deg,
-                            decision, refused, blocked))
+        layouts += _top_layouts(box, frame, axis, obstacles_Bin, grasp_config, config,
+                                pregrasp_standoff_m, score)
     candidates = []
     for name, kind, score, decision, refused, blocked in layouts:
         score -= config.blocked_voxel_penalty * blocked
