@@ -34,6 +34,12 @@ def empty_grip_detail(gap_m: float, empty_gap_m: float) -> str:
     return ""
 
 
+def reached_command(gap_m: float, commanded_gap_m: float, tolerance_m: float) -> bool:
+    """Returns whether the fingers stand at their command (within ``tolerance_m``): nothing
+    resists them. A command of 0 (fully shut) never counts: the empty-grip check judges it."""
+    return commanded_gap_m > 0 and gap_m <= commanded_gap_m + tolerance_m
+
+
 def no_contact_detail(gap_m: float, commanded_gap_m: float, tolerance_m: float) -> str:
     """Returns why the closed fingers touch nothing ("" when they stopped on something).
 
@@ -46,7 +52,7 @@ def no_contact_detail(gap_m: float, commanded_gap_m: float, tolerance_m: float) 
         commanded_gap_m: The gap the fingers were commanded to (both fingers).
         tolerance_m: A gap within this of the command counts as reaching it.
     """
-    if commanded_gap_m > 0 and gap_m <= commanded_gap_m + tolerance_m:
+    if reached_command(gap_m, commanded_gap_m, tolerance_m):
         return (
             f"the fingers closed to {gap_m * 1000:.1f} mm, their command "
             f"{commanded_gap_m * 1000:.1f} mm: they touch nothing"
@@ -91,8 +97,7 @@ def slip_detail(
         command_tolerance_m: How near the command counts as reaching it.
     """
     closed = gap_m < grip_gap_m - drop_gap_m or gap_m < empty_gap_m
-    reached_command = commanded_gap_m > 0 and gap_m <= commanded_gap_m + command_tolerance_m
-    if closed or reached_command:
+    if closed or reached_command(gap_m, commanded_gap_m, command_tolerance_m):
         reached = f" (their command {commanded_gap_m * 1000:.1f} mm)" * (not closed)
         return (
             f"the finger gap closed from {grip_gap_m * 1000:.1f} to {gap_m * 1000:.1f} mm"
@@ -113,6 +118,7 @@ __all__ = [
     "finger_gap_m",
     "fingers_settled",
     "no_contact_detail",
+    "reached_command",
     "slip_detail",
     "wide_grip_detail",
 ]
