@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from shelfpick.models.catalog import item_by_label
 from shelfpick.planning.look_around import LOOK_AROUND_MODES
 from shelfpick.progress import Progress
 from shelfpick.scenarios.measurement import (
@@ -283,6 +284,14 @@ def look_around_record(mode: str, memory) -> dict:
     return record
 
 
+def _segmenter_labels(scenario: Scenario) -> list[str] | str:
+    """The items the segmentation was restricted to (the order's list of the bin), or "all"."""
+    labels = scenario.allowed_labels
+    if labels is None:
+        return "all"
+    return [item_by_label(label).name for label in labels]
+
+
 def _failure(memory, outcome, crash: str, max_sim_time_s: float) -> tuple[str, str]:
     """``(failure_reason, failure_detail)``; empty strings for a success."""
     if crash:
@@ -312,6 +321,7 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "target": scenario.target.item,
         "bin": scenario.target.bin,
         "segmenter": systems.segmenter_kind,
+        "segmenter_labels": _segmenter_labels(scenario),
         "solid_completion": scenario.target_segment.solid_completion,
         "views": [{key: view[key] for key in VIEW_KEYS} for view in measurer.views],
         "look_around": look_around_record(scenario.look_around.mode, memory),

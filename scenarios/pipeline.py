@@ -134,6 +134,7 @@ def perception_config_for(
         segmenter=segmenter,
         checkpoint_path=None if checkpoint is None else str(checkpoint),
         num_threads=fcn_threads,
+        allowed_labels=scenario.allowed_labels,
         localizer_period_s=LOCALIZER_PERIOD_S,
     )
 

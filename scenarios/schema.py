@@ -65,10 +65,18 @@ class ScenarioError(ValueError):
 
 @dataclasses.dataclass
 class TargetSpec:
-    """The order: the item to pick and the bin it is in."""
+    """The order: the item to pick and the bin it is in.
+
+    Attributes:
+        item: The target's catalog name.
+        bin: Its bin.
+        contents_listed: The order also lists what the bin holds (by name, as an APC task file
+            does): the segmentation is restricted to those items and the background.
+    """
 
     item: str = ""
     bin: str = ""
+    contents_listed: bool = True
 
 
 @dataclasses.dataclass
@@ -171,6 +179,14 @@ class Scenario:
     def target_label(self) -> int:
         """The target item's catalog label."""
         return item_by_name(self.target.item).label
+
+    @property
+    def allowed_labels(self) -> list[int] | None:
+        """The labels of the target bin's items when the order lists them, else None."""
+        if not self.target.contents_listed:
+            return None
+        contents = self.bin_contents.get(self.target.bin, [])
+        return sorted({item_by_name(placement.name).label for placement in contents})
 
     @property
     def camera_period_s(self) -> float:

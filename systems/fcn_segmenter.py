@@ -9,6 +9,9 @@ Ports:
 * outputs ``probabilities`` ((H, W, N) float32 numpy array, rows sum to 1; abstract) and
   ``label_image`` (ImageLabel16I, the argmax).
 
+When the order lists what the bin holds (``allowed_labels``), both outputs are restricted to those
+items and the background (:func:`shelfpick.perception.label_prior.restrict_to_labels`).
+
 The network runs in one cache entry whose only prerequisite is the input port: both outputs
 share it, Drake recomputes it only when the color image changes, and nothing runs unless an
 output is evaluated (e.g. only when the map fusion fuses a frame).
@@ -17,6 +20,7 @@ output is evaluated (e.g. only when the map fusion fuses a frame).
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +30,7 @@ from pydrake.systems.sensors import ImageLabel16I, ImageRgba8U
 
 from shelfpick.models.catalog import NUM_CLASSES
 from shelfpick.perception.camera_model import label_image_to_probabilities
+from shelfpick.perception.label_prior import allowed_label_mask, restrict_to_labels
 from shelfpick.perception.segmenter import Segmenter
 from shelfpick.stage_timer import stage
 
@@ -40,9 +45,13 @@ class FcnSegmenter(LeafSystem):
         num_threads: torch threads for the default ``Segmenter``.
         num_classes: N, checked against every prediction.
         flip_average: For the default ``Segmenter``: average each frame with its mirror.
+        allowed_labels: The labels besides the background that the pixels used can show (the
+            target bin's contents, from the order; the map fuses nothing outside the bin, the
+            place check nothing outside the tote); None allows every label.
 
     Raises:
-        ValueError: when ``predictor`` has no ``predict`` method or ``num_classes`` < 1.
+        ValueError: when ``predictor`` has no ``predict`` method, ``num_classes`` < 1, or an
+            allowed label is out of range.
     """
 
     def __init__(
@@ -52,10 +61,14 @@ class FcnSegmenter(LeafSystem):
         num_threads: int = 2,
         num_classes: int = NUM_CLASSES,
         flip_average: bool = False,
+        allowed_labels: Sequence[int] | None = None,
     ):
         super().__init__()
         if int(num_classes) != num_classes or num_classes < 1:
             raise ValueError(f"num_classes must be a positive integer, got {num_classes}")
+        self._allowed = (
+            None if allowed_labels is None else allowed_label_mask(allowed_labels, num_classes)
+        )
         if predictor is None:
             predictor = Segmenter(checkpoint_path, num_threads=num_threads,
                                   expected_num_classes=int(num_classes),
@@ -118,6 +131,8 @@ class FcnSegmenter(LeafSystem):
             )
         self.predictions += 1
         probabilities = np.ascontiguousarray(probabilities, dtype=np.float32)
+        if self._allowed is not None:
+            probabilities = restrict_to_labels(probabilities, self._allowed)
         probabilities.flags.writeable = False  # shared by every reuse
         self._last = (digest, probabilities)
         value.set_value(probabilities)

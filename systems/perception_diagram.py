@@ -82,6 +82,8 @@ class PerceptionConfig:
         checkpoint_path: The FCN checkpoint (None: the shipped default).
         num_threads: torch threads of the FCN.
         flip_average: Average each FCN frame with its mirror (``perception.segmenter``).
+        allowed_labels: The labels the FCN may give besides the background (the target bin's
+            contents, when the order lists them); None: every label.
         oracle_label_probability: The oracle's probability of each pixel's true label.
         localizer_period_s: Period of the localizer's hold update.
         visualizer_publish_period_s: How often the visualizer checks the map.
@@ -101,6 +103,7 @@ class PerceptionConfig:
     checkpoint_path: str | None = None
     num_threads: int = 2
     flip_average: bool = False
+    allowed_labels: list[int] | None = None
     oracle_label_probability: float = 0.9
     localizer_period_s: float = 1.0 / 30.0
     visualizer_publish_period_s: float = 0.1
@@ -120,6 +123,11 @@ class PerceptionConfig:
             raise ValueError(
                 f"PerceptionConfig.target_label must be in [0, {self.map.num_labels}), got "
                 f"{self.target_label!r}"
+            )
+        if self.allowed_labels is not None and self.target_label not in self.allowed_labels:
+            raise ValueError(
+                f"PerceptionConfig.allowed_labels {self.allowed_labels!r} leave out the target "
+                f"label {self.target_label!r}"
             )
         self.gating.validate("PerceptionConfig.gating")
         self.map.validate()
@@ -322,7 +330,8 @@ def _add_segmenter(
         segmenter = builder.AddNamedSystem(
             "fcn_segmenter",
             FcnSegmenter(predictor, config.checkpoint_path, config.num_threads, num_labels,
-                         flip_average=config.flip_average),
+                         flip_average=config.flip_average,
+                         allowed_labels=config.allowed_labels),
         )
         builder.Connect(source.color_image, segmenter.GetInputPort("color_image"))
         return segmenter

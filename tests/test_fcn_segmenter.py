@@ -116,3 +116,32 @@ def test_bad_predictor_and_wrong_shapes_raise():
     empty.get_input_port().FixValue(empty_context, ImageRgba8U())
     with pytest.raises(ValueError, match="empty color_image"):
         empty.GetOutputPort("label_image").Eval(empty_context)
+
+
+def test_allowed_labels_restrict_both_outputs():
+    # Red 60 is class 10's; with only class 2 (and the background) allowed, the mass the network
+    # put on 10 and its neighbours is gone and the best allowed label wins.
+    dut = FcnSegmenter(predictor=_FakePredictor(), allowed_labels=[2])
+    context = dut.CreateDefaultContext()
+    red = np.full((2, 3), 60, dtype=np.uint8)
+    red[1, :] = 18  # class 3's; of the allowed, class 2 (12) is nearer than the background (0)
+    dut.get_input_port().FixValue(context, _color(3, 2, red))
+    probabilities = dut.GetOutputPort("probabilities").Eval(context)
+    np.testing.assert_allclose(probabilities.sum(axis=2), 1.0, atol=1e-5)
+    outside = np.ones(40, dtype=bool)
+    outside[[0, 2]] = False
+    assert np.all(probabilities[:, :, outside] == 0)
+    labels = dut.GetOutputPort("label_image").Eval(context).data[:, :, 0]
+    np.testing.assert_array_equal(labels[1], 2)
+    unrestricted = FcnSegmenter(predictor=_FakePredictor())
+    plain_context = unrestricted.CreateDefaultContext()
+    unrestricted.get_input_port().FixValue(plain_context, _color(3, 2, red))
+    plain = unrestricted.GetOutputPort("label_image").Eval(plain_context).data[:, :, 0]
+    np.testing.assert_array_equal(plain[0], 10)
+    np.testing.assert_array_equal(plain[1], 3)
+    np.testing.assert_array_equal(labels[0], 2)  # 60 is nearer 12 than 0
+
+
+def test_an_allowed_label_out_of_range_is_named():
+    with pytest.raises(ValueError, match="got 40"):
+        FcnSegmenter(predictor=_FakePredictor(), allowed_labels=[3, 40])

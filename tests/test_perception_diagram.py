@@ -93,5 +93,7 @@ def test_config_errors_name_the_field():
         PerceptionConfig(segmenter="ground_truth").validate()
     with pytest.raises(ValueError, match="target_label must be in"):
         PerceptionConfig(target_label=40).validate()
+    with pytest.raises(ValueError, match="leave out the target label 1"):
+        PerceptionConfig(target_label=1, allowed_labels=[2, 3]).validate()
     with pytest.raises(ValueError, match="gating.dwell_s"):
         PerceptionConfig(gating=LabelMapFusionConfig(dwell_s=-1.0)).validate()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.sensors import CameraConfig
 
+from shelfpick.models.catalog import item_by_name
 from shelfpick.scenarios.schema import (
     MAX_ITEMS_PER_BIN,
     Scenario,
@@ -200,3 +201,14 @@ def test_bad_sensor_fault_is_named(tmp_path):
     path.write_text(DEFAULT_TEXT + "\nfaults:\n  drop_probability: 0.3\n")
     with pytest.raises(ScenarioError, match="unknown key 'faults.drop_probability'"):
         load_scenario(path)
+
+
+def test_the_order_lists_the_target_bins_contents(tmp_path):
+    scenario = load_scenario(default_scenario_path())
+    expected = sorted(item_by_name(item.name).label for item in scenario.bin_contents["bin_H"])
+    assert scenario.allowed_labels == expected
+    assert scenario.target_label in scenario.allowed_labels
+    unlisted = load_scenario(
+        _write_variant(tmp_path, "  bin: bin_H\n", "  bin: bin_H\n  contents_listed: false\n")
+    )
+    assert unlisted.allowed_labels is None
