@@ -62,9 +62,9 @@ def test_standing_item_is_grasped_in_front_of_its_centroid_with_squeezing_finger
     assert p_grasp[0] == pytest.approx(centroid[0] + 0.055 - 0.03)
     assert p_grasp[1] == pytest.approx(centroid[1])
     assert p_grasp[2] == pytest.approx(centroid[2])  # high enough already
-    # Fingers: open 2 cm clear of each side, commanded 2 cm past each face.
+    # Fingers: open 2 cm clear of each side, commanded the squeeze past each face.
     assert grasp.finger_open_m == pytest.approx(0.11 / 2 + 0.02)
-    assert grasp.finger_closed_m == pytest.approx(0.11 / 2 - 0.02)
+    assert grasp.finger_closed_m == pytest.approx(0.11 / 2 - GraspConfig().squeeze_m)
     # The approach is into the bin (-x), pitched down just enough that the forearm (radius 0.04)
     # clears the lip (0.029 m above this bin's floor) by 0.012: sin(pitch) = (0.081 - 0.07) / 0.1.
     lip_above_floor = bin_lip_height_W("bin_H", X_WShelf) - floor_z
@@ -167,8 +167,9 @@ def test_item_extent_is_measured_in_the_bin_frame():
 
 
 def test_finger_openings_clear_the_item_and_squeeze_past_it():
-    config = GraspConfig()
+    config = GraspConfig(squeeze_m=0.02)
     assert finger_openings_m(0.11, config) == pytest.approx((0.075, 0.035))
+    assert finger_openings_m(0.11, GraspConfig(squeeze_m=0.035)) == pytest.approx((0.075, 0.02))
     # Narrow items: the opening's floor; the squeeze never commands a negative opening.
     assert finger_openings_m(0.01, config) == pytest.approx((0.03, 0.0))
     assert finger_openings_m(0.18, config) == pytest.approx((GRIPPER_OPEN_M, 0.07))  # capped
