@@ -79,6 +79,12 @@ def wide_grip_detail(gap_m: float, item_width_m: float, tolerance_m: float) -> s
     return ""
 
 
+def grip_fits_item(gap_m: float, item_width_m: float, tolerance_m: float) -> bool:
+    """Whether the fingers stopped within ``tolerance_m`` of the item's width, either way (they
+    hold something as wide as the fitted item along the closing axis)."""
+    return bool(abs(gap_m - item_width_m) <= tolerance_m)
+
+
 def slip_detail(
     gap_m: float, grip_gap_m: float, drop_gap_m: float, empty_gap_m: float, during: str,
     commanded_gap_m: float = 0.0, command_tolerance_m: float = 0.002,

@@ -63,6 +63,12 @@ class PickingControllerConfig:
             sensor renders after the gate's dwell, and delivers its lagged frames).
         place_check_min_pixels: Depth returns inside the tote, above its floor, that mean
             something lies there; as many must be labelled the target.
+        place_check_grip_vouches: When the segmenter does not see the target in the tote, a
+            grip on a model candidate that stopped within ``wide_grip_tolerance_m`` of the
+            fitted item's width and felt no slip on the way vouches for what lies there
+            (``planning.place_check.place_verdict``).
+        place_check_max_other_fraction: ...unless more than this fraction of its pixels carry
+            one other item's label.
         grasp: Grasp decision numbers.
         grasp_candidates: The grasp candidates' numbers.
         reach: Reach IK numbers.
@@ -92,6 +98,8 @@ class PickingControllerConfig:
     place_check: bool = True
     place_check_settle_s: float = 1.0
     place_check_min_pixels: int = 40
+    place_check_grip_vouches: bool = True
+    place_check_max_other_fraction: float = 0.5
     grasp: GraspConfig = dataclasses.field(default_factory=GraspConfig)
     grasp_candidates: GraspCandidatesConfig = dataclasses.field(
         default_factory=GraspCandidatesConfig
@@ -108,7 +116,7 @@ class PickingControllerConfig:
                      "grip_settle_max_s", "release_s", "empty_gap_m",
                      "drop_gap_m", "wide_grip_tolerance_m", "contact_tolerance_m",
                      "place_check_settle_s",
-                     "place_check_min_pixels"):
+                     "place_check_min_pixels", "place_check_max_other_fraction"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{prefix}.{name} must be >= 0, got {value!r}")
@@ -124,6 +132,9 @@ class PickingControllerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ValueError(f"{prefix}.{name} must be an integer >= 1, got {value!r}")
+        if self.place_check_max_other_fraction > 1:
+            raise ValueError(f"{prefix}.place_check_max_other_fraction must be <= 1, got "
+                             f"{self.place_check_max_other_fraction!r}")
         if self.speed_fraction > 1:
             raise ValueError(f"{prefix}.speed_fraction must be <= 1, got {self.speed_fraction!r}")
         self.localization_views.validate(f"{prefix}.localization_views")

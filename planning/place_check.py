@@ -62,17 +62,28 @@ def _nearest_angle(angle: float, reference: float) -> float:
     return angle + 2 * np.pi * round((reference - angle) / (2 * np.pi))
 
 
-def place_verdict(pixels_in_tote: Sequence[float], min_pixels: int) -> tuple[bool, str, dict]:
+def place_verdict(
+    pixels_in_tote: Sequence[float],
+    min_pixels: int,
+    grip_fit_target: bool = False,
+    max_other_fraction: float = 0.5,
+) -> tuple[bool, str, dict]:
     """Whether the target lies in the tote, why not, and the record for ``result.json``.
 
     Something must lie there (``min_pixels`` depth returns inside the tote above its floor) and
     the segmenter must see the target in it (``min_pixels`` of them labelled the target): another
-    item pulled along into the tote is not the target.
+    item pulled along into the tote is not the target. The segmenter, trained on bins, often
+    calls the target background in the tote; then a grip that held the fitted target's width
+    into the tote (``grip_fit_target``) vouches for what lies there, unless the segmenter gives
+    most of it (more than ``max_other_fraction`` of the object's pixels) one other item's label.
 
     Args:
         pixels_in_tote: (object pixels, target pixels, the other label seen most, its pixels) as
             the tote check counted them.
         min_pixels: See above.
+        grip_fit_target: The fingers stopped as wide as the fitted target and felt no slip on
+            the way.
+        max_other_fraction: See above.
     """
     object_pixels, target_pixels, other_label, other_pixels = (
         int(round(value)) for value in pixels_in_tote
@@ -83,13 +94,23 @@ def place_verdict(pixels_in_tote: Sequence[float], min_pixels: int) -> tuple[boo
         "other_label": other_label,
         "other_label_pixels": other_pixels,
         "min_pixels": int(min_pixels),
+        "grip_fit_target": bool(grip_fit_target),
+        "by_grip": False,
     }
     if object_pixels >= min_pixels and target_pixels >= min_pixels:
         return True, "", record
     if object_pixels >= min_pixels:
+        if grip_fit_target and other_pixels <= max_other_fraction * object_pixels:
+            record["by_grip"] = True
+            return True, "", record
+        vouched = (
+            f"; the grip fit the target, but {other_pixels} pixels are labelled item "
+            f"{other_label}" if grip_fit_target else ""
+        )
         return False, (
             f"the head camera sees {object_pixels} pixels of something inside the tote, but only "
-            f"{target_pixels} of them the target ({min_pixels} needed): another item is there"
+            f"{target_pixels} of them the target ({min_pixels} needed): another item is "
+            f"there{vouched}"
         ), record
     return False, (
         f"the head camera sees {object_pixels} pixels of anything inside the tote "

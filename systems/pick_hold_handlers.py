@@ -16,10 +16,11 @@ What the robot senses is its own finger joints and the head camera:
   grasp again from the same plan (``drop_retries``), then ``dropped``.
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
   tote); the release; then the check: the arm withdraws, the head camera looks into the tote, and
-  the pick is DONE only when something the segmenter labels the target lies there
-  (``place_failed``, or ``dropped`` after a slip). When nothing at all lies there and no slip
-  was felt, the item most likely never left its bin: the robot goes back and plans the next
-  candidate, within ``max_grasp_attempts``.
+  the pick is DONE only when something the segmenter labels the target lies there, or when
+  the grip that carried it there fit the fitted target's width and the segmenter names no other
+  item for most of what lies there (``place_failed``, or ``dropped`` after a slip). When
+  nothing at all lies there and no slip was felt, the item most likely never left its bin: the
+  robot goes back and plans the next candidate, within ``max_grasp_attempts``.
 """
 
 import numpy as np
@@ -30,6 +31,7 @@ from shelfpick.planning.grip import (
     empty_grip_detail,
     finger_gap_m,
     fingers_settled,
+    grip_fits_item,
     no_contact_detail,
     slip_detail,
     wide_grip_detail,
@@ -179,7 +181,9 @@ class HoldAndPlaceHandlers:
         if t < memory.trajectory.end_time() + config.place_check_settle_s:
             return
         placed, detail, memory.place_check = place_verdict(
-            self._tote_port.Eval(context), config.place_check_min_pixels
+            self._tote_port.Eval(context), config.place_check_min_pixels,
+            grip_fit_target=config.place_check_grip_vouches and self._grip_fit_target(memory),
+            max_other_fraction=config.place_check_max_other_fraction,
         )
         memory.log.append((t, f"place check: {memory.place_check}"))
         if placed:
@@ -191,6 +195,15 @@ class HoldAndPlaceHandlers:
             self._grasp_again_after_empty_tote(memory, t, detail)
         else:
             self._fail(memory, t, PLACE_FAILED, detail)
+
+    def _grip_fit_target(self, memory: PickMemory) -> bool:
+        """The grip held something as wide as the fitted target all the way to the tote."""
+        candidate = planned_candidate(memory.plan)
+        return (
+            candidate is not None and candidate.from_model and not memory.carry_slip_detail
+            and grip_fits_item(memory.grip_gap_m, memory.plan.grasp.item_width_m,
+                               self._config.wide_grip_tolerance_m)
+        )
 
     def _grasp_again_after_empty_tote(self, memory: PickMemory, t: float, detail: str) -> None:
         """Nothing reached the tote, and the fingers felt no slip: the item most likely never

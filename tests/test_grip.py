@@ -7,6 +7,7 @@ from shelfpick.planning.grip import (
     after_retries_detail,
     empty_grip_detail,
     finger_gap_m,
+    grip_fits_item,
     no_contact_detail,
     slip_detail,
 )
@@ -59,3 +60,11 @@ def test_fingers_that_reach_their_command_while_carrying_hold_nothing():
 def test_after_retries_names_the_first_slip_then_the_end():
     detail = after_retries_detail("first", 1, "then this")
     assert detail == "first; after 1 retry grasp(s) then this"
+
+
+def test_a_grip_fits_the_item_within_the_tolerance_either_way():
+    assert grip_fits_item(0.0346, 0.0353, 0.025)
+    assert grip_fits_item(0.060, 0.0353, 0.025)
+    assert not grip_fits_item(0.061, 0.0353, 0.025)  # wider: something else
+    assert not grip_fits_item(0.0967, 0.045, 0.025)
+    assert not grip_fits_item(0.010, 0.0353, 0.025)  # narrower: not the item's width

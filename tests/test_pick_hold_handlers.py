@@ -141,20 +141,26 @@ def carry_to_release(alone: Alone, t_max: float):
 
 
 @pytest.mark.parametrize(
-    "pixels, mode, reason",
-    [([600.0, 450.0, 5.0, 20.0], PickMode.DONE, ""),
-     ([3.0, 0.0, -1.0, 0.0], PickMode.FAILED, PLACE_FAILED),
-     ([700.0, 0.0, 33.0, 205.0], PickMode.FAILED, PLACE_FAILED)],  # another item is there
+    "pixels, vouches, mode, reason",
+    [([600.0, 450.0, 5.0, 20.0], True, PickMode.DONE, ""),
+     ([3.0, 0.0, -1.0, 0.0], True, PickMode.FAILED, PLACE_FAILED),
+     # Most of what lies there is another item's.
+     ([700.0, 0.0, 33.0, 500.0], True, PickMode.FAILED, PLACE_FAILED),
+     # The target unnamed: the grip, as wide as the fitted dumbbell, vouches for it...
+     ([700.0, 0.0, 33.0, 205.0], True, PickMode.DONE, ""),
+     # ...unless the grip's word is not taken.
+     ([700.0, 0.0, 33.0, 205.0], False, PickMode.FAILED, PLACE_FAILED)],
 )
-def test_the_place_check_decides_done(dumbbell, pixels, mode, reason):
+def test_the_place_check_decides_done(dumbbell, pixels, vouches, mode, reason):
     points, centroid, fit = dumbbell
     # One grasp in all: an empty tote is not tried again.
-    alone = with_fit_and_tote(Alone(no_look_config(max_grasp_attempts=1), points, centroid), fit,
-                              pixels)
+    config = no_look_config(max_grasp_attempts=1, place_check_grip_vouches=vouches)
+    alone = with_fit_and_tote(Alone(config, points, centroid), fit, pixels)
     assert carry_to_release(alone, 40.0).mode == PickMode.PLACE
     memory = alone.advance_until({PickMode.DONE, PickMode.FAILED}, 70.0)
     assert memory.mode == mode and memory.failure_reason == reason
     assert memory.place_check["object_pixels"] == int(pixels[0])
+    assert memory.place_check["by_grip"] == (mode == PickMode.DONE and pixels[1] == 0)
     assert any("place check: looking into the tote" in entry for _, entry in memory.log)
 
 

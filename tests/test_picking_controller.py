@@ -450,6 +450,8 @@ def test_config_errors_name_the_nested_field_and_value():
         PickingControllerConfig(capture_s=-1).validate()
     with pytest.raises(ValueError, match=r"controller.speed_fraction must be <= 1, got 1.5"):
         PickingControllerConfig(speed_fraction=1.5).validate("controller")
+    with pytest.raises(ValueError, match=r"place_check_max_other_fraction must be <= 1, got 2"):
+        PickingControllerConfig(place_check_max_other_fraction=2).validate()
     bad_grasp = PickingControllerConfig()
     bad_grasp.grasp.squeeze_m = -0.01
     with pytest.raises(ValueError, match=r"PickingControllerConfig.grasp.squeeze_m .* -0.01"):

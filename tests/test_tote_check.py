@@ -86,12 +86,31 @@ def test_the_verdict_needs_enough_pixels_and_says_what_it_saw():
     placed, detail, record = place_verdict([120.0, 100.0, 7.0, 15.0], 40)
     assert placed and detail == ""
     assert record == {"object_pixels": 120, "target_pixels": 100, "other_label": 7,
-                      "other_label_pixels": 15, "min_pixels": 40}
+                      "other_label_pixels": 15, "min_pixels": 40, "grip_fit_target": False,
+                      "by_grip": False}
     placed, detail, _ = place_verdict([700.0, 0.0, 33.0, 205.0], 40)
     assert not placed and "another item is there" in detail and "only 0 of them" in detail
     placed, detail, record = place_verdict([3.0, 0.0, -1.0, 0.0], 40)
     assert not placed
     assert "sees 3 pixels" in detail and "40 needed" in detail
+
+
+def test_a_grip_that_fit_the_target_vouches_unless_another_item_is_named():
+    # The extension cord in the tote (benchmark scene_020): the FCN calls most of it background
+    # and 164 of its 1184 pixels the glue sticks; the grip had stopped at the fitted cord's width.
+    seen = [1184.0, 0.0, 6.0, 164.0]
+    placed, _, _ = place_verdict(seen, 40)
+    assert not placed
+    placed, detail, record = place_verdict(seen, 40, grip_fit_target=True)
+    assert placed and detail == "" and record["by_grip"] and record["grip_fit_target"]
+    # The outlet plugs pulled along instead of the pencils (scene_026): most pixels are theirs.
+    placed, detail, record = place_verdict([1802.0, 0.0, 31.0, 1591.0], 40, grip_fit_target=True)
+    assert not placed and not record["by_grip"]
+    assert "the grip fit the target, but 1591 pixels are labelled item 31" in detail
+    # An empty tote is empty whatever the grip felt.
+    placed, _, _ = place_verdict([10.0, 0.0, -1.0, 0.0], 40, grip_fit_target=True)
+    assert not placed
+    assert place_verdict(seen, 40, grip_fit_target=True, max_other_fraction=0.1)[0] is False
 
 
 def test_the_system_counts_its_inputs_frame():
