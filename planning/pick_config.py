@@ -33,6 +33,9 @@ class PickingControllerConfig:
         grip_settle_speed_mps: The grip is judged once no finger moves faster than this (fingers
             still pushing an item that turns or slides away have not found their hold yet).
         grip_settle_max_s: The longest the judgement waits for the fingers to settle.
+        arrival_tolerance_m: The fingers close only once the tool is this near its grasp pose.
+        arrival_max_wait_s: How long after the approach's end the hand may take to get there;
+            later, the way in is blocked: the hand backs out and the next candidate is planned.
         release_s: Time to open the fingers over the tote, and wait.
         empty_gap_m: A finger gap (both fingers) below this after closing means nothing is held.
         drop_gap_m: The gap closing this much while carrying means the item slipped out (a
@@ -45,6 +48,9 @@ class PickingControllerConfig:
         wide_grip_tolerance_m: After closing, a finger gap wider than the grasped item's width
             (from its fitted model) by more than this means the fingers stopped on something
             else (a neighbour, the item's edge), and the grasp failed.
+        narrow_grip_tolerance_m: On a rigid item, a gap narrower than its fitted width by more
+            than this means the fingers hold a corner or an edge: the next candidate is tried
+            while one may be (``planning.grip.narrow_grip_detail``).
         contact_tolerance_m: After closing, a finger gap within this of the commanded gap means
             the fingers reached their command without touching anything, or press too lightly
             to hold the item while it is carried (each with about kp times half this): they
@@ -85,12 +91,15 @@ class PickingControllerConfig:
     grip_check_s: float = 0.4
     grip_settle_speed_mps: float = 0.003
     grip_settle_max_s: float = 1.0
+    arrival_tolerance_m: float = 0.02
+    arrival_max_wait_s: float = 1.0
     release_s: float = 1.0
     empty_gap_m: float = 0.008
     drop_gap_m: float = 0.025
     drop_retries: int = 1
     update_period_s: float = 0.01
     wide_grip_tolerance_m: float = 0.025
+    narrow_grip_tolerance_m: float = 0.012
     contact_tolerance_m: float = 0.015
     max_recloses: int = 4
     max_ik_candidates: int = 4
@@ -113,9 +122,9 @@ class PickingControllerConfig:
             prefix: How the message names this config.
         """
         for name in ("capture_s", "close_s", "grip_check_s", "grip_settle_speed_mps",
-                     "grip_settle_max_s", "release_s", "empty_gap_m",
-                     "drop_gap_m", "wide_grip_tolerance_m", "contact_tolerance_m",
-                     "place_check_settle_s",
+                     "grip_settle_max_s", "arrival_tolerance_m", "arrival_max_wait_s",
+                     "release_s", "empty_gap_m", "drop_gap_m", "wide_grip_tolerance_m",
+                     "narrow_grip_tolerance_m", "contact_tolerance_m", "place_check_settle_s",
                      "place_check_min_pixels", "place_check_max_other_fraction"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):

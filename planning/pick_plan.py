@@ -325,6 +325,33 @@ def approach_waypoints(
     return [q_now, q_first, plan.q_pregrasp, *plan.q_approach, plan.q_grasp]
 
 
+def blocked_approach_detail(
+    p_WTool_measured: np.ndarray, plan: ReachPlan, tolerance_m: float
+) -> str:
+    """Why the hand has not arrived at the grasp ("" when it is within ``tolerance_m``).
+
+    The approach ended in time, but the hand stands short of the grasp: something (the shelf's
+    lip or ceiling, an item) holds it back, and closing now would close on whatever lies between
+    (or the arm, pushing on, would break free and sweep the item away).
+    """
+    p_WGrasp = plan.grasp.X_WToolGrasp.translation()
+    short_m = float(np.linalg.norm(np.asarray(p_WTool_measured, dtype=float) - p_WGrasp))
+    if short_m <= tolerance_m:
+        return ""
+    return (
+        f"the hand stopped {short_m * 1000:.0f} mm short of the grasp at "
+        f"{np.round(p_WTool_measured, 3).tolist()}: something blocks the way in"
+    )
+
+
+def backout_waypoints(
+    plan: ReachPlan, q_measured: np.ndarray, q_before_reach: np.ndarray
+) -> list[np.ndarray]:
+    """From where a blocked approach stopped, back out the way it came: to the pre-grasp
+    posture outside the bin, then to where the reach began."""
+    return [q_measured, plan.q_pregrasp, q_before_reach]
+
+
 def lift_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:
     """From the grasp straight up inside the bin."""
     return [q_now, plan.q_lift]

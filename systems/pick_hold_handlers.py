@@ -9,9 +9,10 @@ What the robot senses is its own finger joints and the head camera:
   command touched nothing (the item is narrower than planned along the closing axis, or
   elsewhere): they close further, a squeeze at a time, until they stop on something
   (``max_recloses``). Then: the fingers closed to nothing (``grasp_failed``), or stopped wider
-  than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something else): open,
-  back out along the way in to where the reach began, and plan again without that candidate
-  (``max_grasp_attempts`` in all), then ``grasp_failed``.
+  than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something else), or,
+  on a rigid box or cylinder, narrower by more than ``narrow_grip_tolerance_m`` (a corner or an
+  edge; not on the last attempt): open, back out along the way in to where the reach began, and
+  plan again without that candidate (``max_grasp_attempts`` in all), then ``grasp_failed``.
 * LIFT / RETRACT: the gap closing by ``drop_gap_m`` means the item slipped back into its bin:
   grasp again from the same plan (``drop_retries``), then ``dropped``.
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
@@ -32,11 +33,13 @@ from shelfpick.planning.grip import (
     finger_gap_m,
     fingers_settled,
     grip_fits_item,
+    narrow_grip_detail,
     no_contact_detail,
     slip_detail,
     wide_grip_detail,
 )
 from shelfpick.planning.pick_plan import (
+    backout_waypoints,
     carry_waypoints,
     lift_waypoints,
     planned_candidate,
@@ -71,12 +74,7 @@ class HoldAndPlaceHandlers:
         empty = empty_grip_detail(gap, config.empty_gap_m)
         if not empty and self._closed_further(memory, t, gap):
             return
-        candidate = planned_candidate(memory.plan)
-        wide = ""
-        if candidate is not None and candidate.from_model:
-            wide = wide_grip_detail(
-                gap, memory.plan.grasp.item_width_m, config.wide_grip_tolerance_m
-            )
+        wide = self._misfit_grip_detail(memory, gap)
         if empty and memory.drop_retries_used:
             # The item slipped out and the retry found nothing where it was.
             self._fail(memory, t, DROPPED, self._after_retries(memory, empty))
@@ -92,6 +90,22 @@ class HoldAndPlaceHandlers:
             self._set_mode(memory, t, PickMode.LIFT)
             q_now, _ = self._commanded_q(memory, t)
             memory.trajectory = self._trajectory(t, lift_waypoints(memory.plan, q_now))
+
+    def _misfit_grip_detail(self, memory: PickMemory, gap_m: float) -> str:
+        """Why a grip on a model candidate does not hold the fitted item across its body ("" when
+        it does): wider, the fingers hold something else; narrower on a rigid box or cylinder, a
+        corner or an edge, which turns out of the pads on the way (judged only while another
+        candidate may be tried: the last one holds what it has)."""
+        candidate = planned_candidate(memory.plan)
+        if candidate is None or not candidate.from_model:
+            return ""
+        config = self._config
+        width_m = memory.plan.grasp.item_width_m
+        wide = wide_grip_detail(gap_m, width_m, config.wide_grip_tolerance_m)
+        another_left = len(memory.grasp_attempts) + 1 < config.max_grasp_attempts
+        if wide or not (self._target_fills_model and another_left) or memory.drop_retries_used:
+            return wide
+        return narrow_grip_detail(gap_m, width_m, config.narrow_grip_tolerance_m)
 
     def _closed_further(self, memory: PickMemory, t: float, gap_m: float) -> bool:
         """When the fingers reached their command without touching anything, commands them a
@@ -123,6 +137,17 @@ class HoldAndPlaceHandlers:
         self._replan_after(
             memory, t, [*retract_waypoints(memory.plan, q_now), memory.q_before_reach]
         )
+
+    def _approach_blocked(self, memory: PickMemory, t: float, q: np.ndarray, detail: str) -> None:
+        """The hand never reached the grasp: back out the way in from where it stands (not from
+        where it was commanded) and plan again without the candidate, or fail as
+        ``grasp_failed``."""
+        self._record_attempt(memory, f"approach blocked: {detail}")
+        if len(memory.grasp_attempts) >= self._config.max_grasp_attempts:
+            self._fail(memory, t, GRASP_FAILED, detail)
+            return
+        memory.log.append((t, f"approach blocked: {detail}; backing out to try another grasp"))
+        self._replan_after(memory, t, backout_waypoints(memory.plan, q, memory.q_before_reach))
 
     def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray]) -> None:
         """Moves through ``waypoints``, then plans again (PLAN_REACH waits for the motion)."""

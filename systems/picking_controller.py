@@ -47,6 +47,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 from pydrake.trajectories import PiecewisePolynomial
 
+from shelfpick.models.catalog import item_by_label
 from shelfpick.models.humanoid import (
     BASE_JOINTS,
     HEAD_JOINTS,
@@ -68,13 +69,14 @@ from shelfpick.planning.look_around import (
 from shelfpick.planning.pick_config import PickingControllerConfig
 from shelfpick.planning.pick_plan import (
     approach_waypoints,
+    blocked_approach_detail,
     missing_target_detail,
     plan_pick,
     planned_candidate_name,
     target_points_array,
     with_base_of,
 )
-from shelfpick.planning.reach import ReachPlanError
+from shelfpick.planning.reach import TOOL_FRAMES, ReachPlanError
 from shelfpick.planning.trajectories import (
     GripperRamp,
     joint_trajectory,
@@ -140,6 +142,13 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
                 f"target_label={target_label!r}, camera_intrinsics={camera_intrinsics!r}"
             )
         self._target_label = target_label
+        # A grip narrower than the fitted width means a corner only when the item is rigid and is
+        # the fitted primitive itself (soft items squeeze narrower; a composite's parts are
+        # narrower than the box around them); an unknown target is not judged so.
+        item = item_by_label(target_label) if target_label is not None else None
+        self._target_fills_model = (
+            item is not None and not item.deformable and item.shape in ("box", "cylinder")
+        )
         self._rays_C = (
             camera_rays_C(camera_intrinsics, look_around.active.information.ray_stride_px)
             if self._active else None
@@ -165,6 +174,10 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         self._head_indices = tuple(self._index[name] for name in HEAD_JOINTS)
         self._fingers = {
             arm: tuple(self._index[name] for name in joints) for arm, joints in _FINGERS.items()
+        }
+        self._fk_context = plant.CreateDefaultContext()
+        self._tool_frames = {
+            arm: plant.GetFrameByName(frame, self._humanoid) for arm, frame in TOOL_FRAMES.items()
         }
         self._handlers = {
             PickMode.LOCALIZE_SHELF: self._handle_localize_shelf,
@@ -447,12 +460,28 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         return TargetBox(RigidTransform(fit.X_WModel), fit.size_m), obstacles_W
 
     def _handle_approach(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
-        if t >= memory.trajectory.end_time():
-            self._set_mode(memory, t, PickMode.GRASP)
-            memory.grasp_recloses = 0
-            memory.gripper = memory.gripper.toward(
-                t, memory.plan.grasp.finger_closed_m, self._config.close_s
-            )
+        end_s = memory.trajectory.end_time()
+        if t < end_s:
+            return
+        blocked = blocked_approach_detail(
+            self._tool_position_W(q, memory.arm), memory.plan, self._config.arrival_tolerance_m
+        )
+        if blocked and t < end_s + self._config.arrival_max_wait_s:
+            return  # still on its way
+        if blocked:
+            self._approach_blocked(memory, t, q, blocked)
+            return
+        self._set_mode(memory, t, PickMode.GRASP)
+        memory.grasp_recloses = 0
+        memory.gripper = memory.gripper.toward(
+            t, memory.plan.grasp.finger_closed_m, self._config.close_s
+        )
+
+    def _tool_position_W(self, q: np.ndarray, arm: str) -> np.ndarray:
+        """The tool's position at the measured posture ``q`` (forward kinematics on the model's
+        scratch context, which holds nothing between calls)."""
+        self._plant.SetPositions(self._fk_context, self._humanoid, q)
+        return self._tool_frames[arm].CalcPoseInWorld(self._fk_context).translation()
 
     def _handle_finished(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
         pass  # DONE and FAILED hold the last command

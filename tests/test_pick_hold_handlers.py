@@ -6,6 +6,7 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from test_picking_controller import Alone, dumbbell_points, no_look_config
 
+from shelfpick.models.catalog import item_by_name
 from shelfpick.perception.model_fit import ModelFit, model_primitive
 from shelfpick.systems.picking_controller import (
     DROPPED,
@@ -196,3 +197,59 @@ def test_a_slip_on_the_way_is_judged_by_the_place_check(dumbbell):
     # Nothing in the tote: dropped, with the slip and what the camera saw.
     assert memory.failure_reason == DROPPED
     assert "during PLACE" in memory.failure_detail and "head camera sees 0" in memory.failure_detail
+
+
+def test_a_hand_held_back_on_the_way_in_backs_out_instead_of_closing(dumbbell):
+    # The arm never leaves where it stands (the shelf's lip holding it back, say): when the
+    # approach ends the hand is far from the grasp, and the fingers must not close there.
+    points, centroid, fit = dumbbell
+    alone = with_fit_and_tote(Alone(no_look_config(), points, centroid, track=False), fit)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.APPROACH, PickMode.FAILED}, 15.0)
+    assert memory.mode == PickMode.APPROACH, memory.failure_detail
+    end_s = memory.trajectory.end_time()
+    first = [c for c in memory.grasp_candidates if c["outcome"] == "planned"][0]["name"]
+    memory = alone.advance_until({PickMode.GRASP, PickMode.PLAN_REACH, PickMode.FAILED}, 60.0)
+    assert memory.mode == PickMode.PLAN_REACH
+    config = alone.controller._config
+    assert alone.context.get_time() >= end_s + config.arrival_max_wait_s - 1e-6
+    attempt = memory.grasp_attempts[0]
+    assert attempt["candidate"] == first
+    assert attempt["result"].startswith("approach blocked: the hand stopped")
+    assert "something blocks the way in" in attempt["result"]
+    # It backs out from where the hand stands, not from the grasp it was commanded to.
+    np.testing.assert_allclose(memory.trajectory.value(memory.trajectory.start_time())[:, 0],
+                               alone.q, atol=1e-9)
+
+
+def test_a_blocked_approach_on_the_last_attempt_fails_the_grasp(dumbbell):
+    points, centroid, fit = dumbbell
+    config = no_look_config(max_grasp_attempts=1)
+    alone = with_fit_and_tote(Alone(config, points, centroid, track=False), fit)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 60.0)
+    assert memory.mode == PickMode.FAILED and memory.failure_reason == GRASP_FAILED
+    assert "short of the grasp" in memory.failure_detail
+
+
+@pytest.mark.parametrize(
+    "target, attempts, mode",
+    [("dove_beauty_bar", 2, PickMode.PLAN_REACH),  # a rigid box: a corner, try the next one
+     ("dove_beauty_bar", 1, PickMode.LIFT),  # the last attempt holds what it has
+     ("cloud_b_plush_bear", 2, PickMode.LIFT),  # soft items squeeze narrower
+     ("fitness_gear_3lb_dumbbell", 2, PickMode.LIFT)],  # its bar is narrower than its box
+)
+def test_a_grip_narrower_than_a_rigid_box_holds_a_corner(dumbbell, target, attempts, mode):
+    # The fitted geometry stays the dumbbell's box; only what the target is made of changes.
+    points, centroid, fit = dumbbell
+    config = no_look_config(max_grasp_attempts=attempts)
+    alone = with_fit_and_tote(
+        Alone(config, points, centroid, target_label=item_by_name(target).label), fit
+    )
+    memory = until_grasp(alone)
+    width = memory.plan.grasp.item_width_m
+    alone.set_fingers(memory.arm, (width - 0.03) / 2)
+    memory = alone.advance_until({PickMode.PLAN_REACH, PickMode.LIFT, PickMode.FAILED}, 25.0)
+    assert memory.mode == mode, memory.grasp_attempts
+    if mode == PickMode.PLAN_REACH:
+        assert "they hold a corner or an edge" in memory.grasp_attempts[0]["result"]

@@ -1,5 +1,8 @@
 """Tests of the pick plan: the target check, the base pose, each phase's waypoints, and one plan."""
 
+import dataclasses
+import types
+
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -10,7 +13,9 @@ from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.pick_plan import (
     approach_waypoints,
+    backout_waypoints,
     base_pose_W,
+    blocked_approach_detail,
     carry_waypoints,
     lift_waypoints,
     missing_target_detail,
@@ -95,6 +100,16 @@ def test_lift_retract_and_regrasp_follow_the_way_in(plan):
     assert regrasp_waypoints(plan, plan.q_lift, from_lift=True) == [plan.q_lift, plan.q_grasp]
     back_in = regrasp_waypoints(plan, plan.q_retract, from_lift=False)
     assert back_in[1:] == [*plan.q_approach, plan.q_grasp]
+
+
+def test_a_hand_short_of_its_grasp_is_blocked_and_backs_out_the_way_in(plan):
+    grasp = types.SimpleNamespace(X_WToolGrasp=RigidTransform([0.12, 0.34, 1.12]))
+    plan = dataclasses.replace(plan, grasp=grasp)
+    assert blocked_approach_detail(np.array([0.13, 0.34, 1.12]), plan, 0.02) == ""
+    detail = blocked_approach_detail(np.array([0.42, 0.29, 1.17]), plan, 0.02)
+    assert detail.startswith("the hand stopped 308 mm short of the grasp at [0.42, 0.29, 1.17]")
+    q_stuck, q_start = posture((1, 0, 3), (0.25, 0.2)), posture((1.2, 0, 3), (0.0, 0.0))
+    assert backout_waypoints(plan, q_stuck, q_start) == [q_stuck, plan.q_pregrasp, q_start]
 
 
 @pytest.fixture(scope="module")

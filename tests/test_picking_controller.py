@@ -26,6 +26,7 @@ from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.planning.active_look_config import ActiveLookConfig
 from shelfpick.planning.look_around import LocalizationViewsConfig, LookAroundConfig
 from shelfpick.planning.next_best_view import CONVERGED, VIEW_BUDGET
+from shelfpick.planning.trajectories import sample_trajectory
 from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import load_scenario
 from shelfpick.systems.picking_controller import (
@@ -55,10 +56,12 @@ def dumbbell_points():
 
 
 class Alone:
-    """The controller alone, every input fixed by the test."""
+    """The controller alone, every input fixed by the test; with ``track`` (the default) the
+    robot's joints follow their command exactly, except the fingers, which stay where the test
+    puts them."""
 
     def __init__(self, config, points_W=None, centroid_W=None, status=None, look_around=None,
-                 **controller_kwargs):
+                 track=True, **controller_kwargs):
         plant = MultibodyPlant(0.0)
         humanoid = add_humanoid(plant)
         plant.Finalize()
@@ -74,6 +77,12 @@ class Alone:
         self.simulator = Simulator(self.controller)
         self.context = self.simulator.get_mutable_context()
         self.q = nominal_positions(plant, humanoid, STANCE)
+        self.v = np.zeros_like(self.q)
+        self.track = track
+        self.finger_positions = {
+            plant.GetJointByName(name).position_start()
+            for name in (*LEFT_FINGER_JOINTS, *RIGHT_FINGER_JOINTS)
+        }
         self.set_fingers("right", 0.05)
         c = self.controller
 
@@ -88,18 +97,32 @@ class Alone:
         c.GetInputPort("fusion_stats").FixValue(self.context, None)
 
     def set_fingers(self, arm, opening_m, speed_mps=0.0):
-        v = np.zeros_like(self.q)
+        self.v = np.zeros_like(self.q)
         for name in {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}[arm]:
             self.q[self.plant.GetJointByName(name).position_start()] = opening_m
-            v[self.plant.GetJointByName(name).velocity_start()] = speed_mps
+            self.v[self.plant.GetJointByName(name).velocity_start()] = speed_mps
+        self._fix_state()
+
+    def _fix_state(self):
         self.controller.GetInputPort("humanoid_state").FixValue(
-            self.context, np.concatenate([self.q, v])
+            self.context, np.concatenate([self.q, self.v])
         )
+
+    def _follow_command(self):
+        memory = self.controller.memory(self.context)
+        if not self.track or memory.trajectory is None:
+            return
+        q_command, _ = sample_trajectory(memory.trajectory, self.context.get_time())
+        for index in range(len(self.q)):
+            if index not in self.finger_positions:
+                self.q[index] = q_command[index]
+        self._fix_state()
 
     def advance_until(self, modes, t_max):
         memory = self.controller.memory(self.context)
         while memory.mode not in modes and self.context.get_time() < t_max:
             self.simulator.AdvanceTo(self.context.get_time() + 0.05)
+            self._follow_command()
             memory = self.controller.memory(self.context)
         return memory
 
