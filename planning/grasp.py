@@ -84,8 +84,8 @@ class GraspConfig:
         finger_gap_margin_m: Extra opening on each side of the item while approaching.
         min_finger_gap_m: Smallest opening used while approaching.
         squeeze_m: How far past the item's estimated faces each finger is commanded, so the PD
-            squeezes (force ~ kp * squeeze_m per finger, 70 N with the hand's 2 kN/m; at half
-            that, items held by a narrow strip creep out of the pads on the lift and the carry).
+            squeezes (force ~ kp * squeeze_m per finger, 70 N with the hand's 2 kN/m; a lighter
+            squeeze let more items slip out of the pads on the lift and the carry).
         max_pad_overhang_m: The tool goes at most this far past the item's nearest face.
         palm_floor_clearance_m: Gap kept between the palm and the bin floor.
         palm_item_clearance_m: Gap the palm needs over an item's top to grasp at its centroid.
