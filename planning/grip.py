@@ -79,26 +79,6 @@ def wide_grip_detail(gap_m: float, item_width_m: float, tolerance_m: float) -> s
     return ""
 
 
-def narrow_grip_detail(gap_m: float, item_width_m: float, tolerance_m: float) -> str:
-    """Returns why closed fingers hold a rigid item by a corner or an edge ("" when they span it).
-
-    Fingers closing across a rigid item stop at its width along the closing axis; stopping
-    narrower by more than ``tolerance_m``, they squeeze a narrower part of it than planned (the
-    corner of a turned box, the end of a long one), which turns out of the pads when lifted.
-
-    Args:
-        gap_m: The finger gap after closing.
-        item_width_m: The fitted item's width along the closing axis.
-        tolerance_m: How much narrower the gap may be.
-    """
-    if gap_m < item_width_m - tolerance_m:
-        return (
-            f"the fingers stopped {gap_m * 1000:.1f} mm apart on a rigid item "
-            f"{item_width_m * 1000:.1f} mm wide: they hold a corner or an edge"
-        )
-    return ""
-
-
 def grip_fits_item(gap_m: float, item_width_m: float, tolerance_m: float) -> bool:
     """Whether the fingers stopped within ``tolerance_m`` of the item's width, either way (they
     hold something as wide as the fitted item along the closing axis)."""

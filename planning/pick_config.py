@@ -48,9 +48,6 @@ class PickingControllerConfig:
         wide_grip_tolerance_m: After closing, a finger gap wider than the grasped item's width
             (from its fitted model) by more than this means the fingers stopped on something
             else (a neighbour, the item's edge), and the grasp failed.
-        narrow_grip_tolerance_m: On a rigid item, a gap narrower than its fitted width by more
-            than this means the fingers hold a corner or an edge: the next candidate is tried
-            while one may be (``planning.grip.narrow_grip_detail``).
         contact_tolerance_m: After closing, a finger gap within this of the commanded gap means
             the fingers reached their command without touching anything, or press too lightly
             to hold the item while it is carried (each with about kp times half this): they
@@ -99,7 +96,6 @@ class PickingControllerConfig:
     drop_retries: int = 1
     update_period_s: float = 0.01
     wide_grip_tolerance_m: float = 0.025
-    narrow_grip_tolerance_m: float = 0.012
     contact_tolerance_m: float = 0.015
     max_recloses: int = 4
     max_ik_candidates: int = 4
@@ -124,7 +120,7 @@ class PickingControllerConfig:
         for name in ("capture_s", "close_s", "grip_check_s", "grip_settle_speed_mps",
                      "grip_settle_max_s", "arrival_tolerance_m", "arrival_max_wait_s",
                      "release_s", "empty_gap_m", "drop_gap_m", "wide_grip_tolerance_m",
-                     "narrow_grip_tolerance_m", "contact_tolerance_m", "place_check_settle_s",
+                     "contact_tolerance_m", "place_check_settle_s",
                      "place_check_min_pixels", "place_check_max_other_fraction"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):

@@ -9,10 +9,9 @@ What the robot senses is its own finger joints and the head camera:
   command touched nothing (the item is narrower than planned along the closing axis, or
   elsewhere): they close further, a squeeze at a time, until they stop on something
   (``max_recloses``). Then: the fingers closed to nothing (``grasp_failed``), or stopped wider
-  than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something else), or,
-  on a rigid box or cylinder, narrower by more than ``narrow_grip_tolerance_m`` (a corner or an
-  edge; not on the last attempt): open, back out along the way in to where the reach began, and
-  plan again without that candidate (``max_grasp_attempts`` in all), then ``grasp_failed``.
+  than the fitted item by more than ``wide_grip_tolerance_m`` (they hold something else): open,
+  back out along the way in to where the reach began, and plan again without that candidate
+  (``max_grasp_attempts`` in all), then ``grasp_failed``.
 * LIFT / RETRACT: the gap closing by ``drop_gap_m`` means the item slipped back into its bin:
   grasp again from the same plan (``drop_retries``), then ``dropped``.
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
@@ -33,7 +32,6 @@ from shelfpick.planning.grip import (
     finger_gap_m,
     fingers_settled,
     grip_fits_item,
-    narrow_grip_detail,
     no_contact_detail,
     slip_detail,
     wide_grip_detail,
@@ -92,20 +90,14 @@ class HoldAndPlaceHandlers:
             memory.trajectory = self._trajectory(t, lift_waypoints(memory.plan, q_now))
 
     def _misfit_grip_detail(self, memory: PickMemory, gap_m: float) -> str:
-        """Why a grip on a model candidate does not hold the fitted item across its body ("" when
-        it does): wider, the fingers hold something else; narrower on a rigid box or cylinder, a
-        corner or an edge, which turns out of the pads on the way (judged only while another
-        candidate may be tried: the last one holds what it has)."""
+        """Why a grip on a model candidate holds something other than the fitted item ("" when
+        it may hold it): the fingers stopped wider than the item."""
         candidate = planned_candidate(memory.plan)
         if candidate is None or not candidate.from_model:
             return ""
-        config = self._config
-        width_m = memory.plan.grasp.item_width_m
-        wide = wide_grip_detail(gap_m, width_m, config.wide_grip_tolerance_m)
-        another_left = len(memory.grasp_attempts) + 1 < config.max_grasp_attempts
-        if wide or not (self._target_fills_model and another_left) or memory.drop_retries_used:
-            return wide
-        return narrow_grip_detail(gap_m, width_m, config.narrow_grip_tolerance_m)
+        return wide_grip_detail(
+            gap_m, memory.plan.grasp.item_width_m, self._config.wide_grip_tolerance_m
+        )
 
     def _closed_further(self, memory: PickMemory, t: float, gap_m: float) -> bool:
         """When the fingers reached their command without touching anything, commands them a

@@ -47,7 +47,6 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 from pydrake.trajectories import PiecewisePolynomial
 
-from shelfpick.models.catalog import item_by_label
 from shelfpick.models.humanoid import (
     BASE_JOINTS,
     HEAD_JOINTS,
@@ -142,13 +141,6 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
                 f"target_label={target_label!r}, camera_intrinsics={camera_intrinsics!r}"
             )
         self._target_label = target_label
-        # A grip narrower than the fitted width means a corner only when the item is rigid and is
-        # the fitted primitive itself (soft items squeeze narrower; a composite's parts are
-        # narrower than the box around them); an unknown target is not judged so.
-        item = item_by_label(target_label) if target_label is not None else None
-        self._target_fills_model = (
-            item is not None and not item.deformable and item.shape in ("box", "cylinder")
-        )
         self._rays_C = (
             camera_rays_C(camera_intrinsics, look_around.active.information.ray_stride_px)
             if self._active else None

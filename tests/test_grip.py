@@ -8,7 +8,6 @@ from shelfpick.planning.grip import (
     empty_grip_detail,
     finger_gap_m,
     grip_fits_item,
-    narrow_grip_detail,
     no_contact_detail,
     slip_detail,
 )
@@ -70,11 +69,3 @@ def test_a_grip_fits_the_item_within_the_tolerance_either_way():
     assert not grip_fits_item(0.0967, 0.045, 0.025)
     assert not grip_fits_item(0.010, 0.0353, 0.025)  # narrower: not the item's width
 
-
-def test_a_grip_narrower_than_the_item_holds_a_corner():
-    assert narrow_grip_detail(0.082, 0.172, 0.012) == (
-        "the fingers stopped 82.0 mm apart on a rigid item 172.0 mm wide: they hold a corner or "
-        "an edge"
-    )
-    assert narrow_grip_detail(0.162, 0.172, 0.012) == ""
-    assert narrow_grip_detail(0.200, 0.172, 0.012) == ""  # wider is wide_grip_detail's

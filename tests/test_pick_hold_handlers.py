@@ -6,7 +6,6 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from test_picking_controller import Alone, dumbbell_points, no_look_config
 
-from shelfpick.models.catalog import item_by_name
 from shelfpick.perception.model_fit import ModelFit, model_primitive
 from shelfpick.systems.picking_controller import (
     DROPPED,
@@ -231,25 +230,3 @@ def test_a_blocked_approach_on_the_last_attempt_fails_the_grasp(dumbbell):
     assert memory.mode == PickMode.FAILED and memory.failure_reason == GRASP_FAILED
     assert "short of the grasp" in memory.failure_detail
 
-
-@pytest.mark.parametrize(
-    "target, attempts, mode",
-    [("dove_beauty_bar", 2, PickMode.PLAN_REACH),  # a rigid box: a corner, try the next one
-     ("dove_beauty_bar", 1, PickMode.LIFT),  # the last attempt holds what it has
-     ("cloud_b_plush_bear", 2, PickMode.LIFT),  # soft items squeeze narrower
-     ("fitness_gear_3lb_dumbbell", 2, PickMode.LIFT)],  # its bar is narrower than its box
-)
-def test_a_grip_narrower_than_a_rigid_box_holds_a_corner(dumbbell, target, attempts, mode):
-    # The fitted geometry stays the dumbbell's box; only what the target is made of changes.
-    points, centroid, fit = dumbbell
-    config = no_look_config(max_grasp_attempts=attempts)
-    alone = with_fit_and_tote(
-        Alone(config, points, centroid, target_label=item_by_name(target).label), fit
-    )
-    memory = until_grasp(alone)
-    width = memory.plan.grasp.item_width_m
-    alone.set_fingers(memory.arm, (width - 0.03) / 2)
-    memory = alone.advance_until({PickMode.PLAN_REACH, PickMode.LIFT, PickMode.FAILED}, 25.0)
-    assert memory.mode == mode, memory.grasp_attempts
-    if mode == PickMode.PLAN_REACH:
-        assert "they hold a corner or an edge" in memory.grasp_attempts[0]["result"]
