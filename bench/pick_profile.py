@@ -45,6 +45,7 @@ STAGES = (
     ("controller", "controller (per step)"),
     ("visualization", "map visualizer"),
     ("measurement", "measurement (truth, baseline)"),
+    ("item_sleep", "item sleep (bookkeeping)"),
 )
 OTHER = "physics step, Drake internals"
 

@@ -44,6 +44,7 @@ from shelfpick.scenarios.pipeline import (
 from shelfpick.scenarios.scenario_args import add_scenario_arguments, scenario_from_args
 from shelfpick.scenarios.schema import Scenario
 from shelfpick.stage_timer import stage
+from shelfpick.systems.item_sleep import ItemSleeper
 from shelfpick.systems.lcm_log import LcmLogWriter
 from shelfpick.systems.perception_diagram import SEGMENTERS
 from shelfpick.systems.picking_controller import PickMode
@@ -192,7 +193,8 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
     recording = station.meshcat_visualizer is not None and scenario.visualization.record_html
     if recording:
         station.meshcat_visualizer.StartRecording(set_transforms_while_recording=False)
-    crash = _simulate(simulator, measurer, options, timings)
+    sleeper = ItemSleeper(station, scenario.item_sleep)
+    crash = _simulate(simulator, measurer, sleeper, options, timings)
     if recorder is not None:
         recorder.close()
     context = simulator.get_context()
@@ -207,6 +209,7 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
     # The process's peak so far: the pick's own where each pick has its process (a sweep's).
     timings["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result = _result(scenario, options, systems, measurer, context, crash, timings)
+    result["item_sleep"] = sleeper.record()
     result["files"] = [*writer.files, "result.json"]
     if writer.errors:
         result["output_errors"] = writer.errors
@@ -214,10 +217,11 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
     return result
 
 
-def _simulate(simulator: Simulator, measurer: PickMeasurer, options: PickOptions,
-              timings: dict) -> str:
-    """Advances the simulation in steps, measuring each, until the measurer says the run is
-    over or the time limit; returns the crash message ("" when nothing raised)."""
+def _simulate(simulator: Simulator, measurer: PickMeasurer, sleeper: ItemSleeper,
+              options: PickOptions, timings: dict) -> str:
+    """Advances the simulation in steps, letting resting items sleep and measuring each, until
+    the measurer says the run is over or the time limit; returns the crash message ("" when
+    nothing raised)."""
     context = simulator.get_mutable_context()
     crash = ""
     tick = time.perf_counter()
@@ -229,6 +233,8 @@ def _simulate(simulator: Simulator, measurer: PickMeasurer, options: PickOptions
         while context.get_time() < options.max_sim_time_s:
             simulator.AdvanceTo(context.get_time() + STEP_S)
             progress.set(context.get_time())
+            with stage("item_sleep"):
+                sleeper.update(context)
             with stage("measurement"):
                 over = measurer.observe(context)
             if over:

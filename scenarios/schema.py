@@ -48,6 +48,7 @@ from shelfpick.perception.target_segment import TargetSegmentConfig
 from shelfpick.planning.look_around import LookAroundConfig
 from shelfpick.scenarios.yaml_structure import find_structure_error, load_tag_tolerant
 from shelfpick.systems.camera_source import CameraSourceConfig
+from shelfpick.systems.item_sleep import ItemSleepConfig
 from shelfpick.systems.label_map_fusion import LabelMapFusionConfig
 
 # APC 2016 bins held at most 10 items; more than that cannot be dropped into one bin.
@@ -140,6 +141,7 @@ class Scenario:
         target: The item to pick and its bin.
         ordered_place: Where the picked item goes.
         plant_config: The MultibodyPlant settings (a discrete plant; the humanoid's PD needs it).
+        item_sleep: When the simulation stops integrating items at rest far from the robot.
         camera: The head RGB-D camera (``renderer_class`` must be ``RenderEngineVtk``).
         map: The label occupancy map.
         target_segment: How the target's segment is taken from the map.
@@ -161,6 +163,7 @@ class Scenario:
     target: TargetSpec = dataclasses.field(default_factory=TargetSpec)
     ordered_place: OrderedPlace = dataclasses.field(default_factory=OrderedPlace)
     plant_config: MultibodyPlantConfig = dataclasses.field(default_factory=_default_plant_config)
+    item_sleep: ItemSleepConfig = dataclasses.field(default_factory=ItemSleepConfig)
     camera: CameraConfig = dataclasses.field(default_factory=_default_camera)
     map: LabelMapConfig = dataclasses.field(default_factory=LabelMapConfig)
     target_segment: TargetSegmentConfig = dataclasses.field(default_factory=TargetSegmentConfig)
@@ -273,8 +276,8 @@ def validate_scenario(scenario: Scenario) -> None:
             f"map.num_labels must be in [2, {NUM_CLASSES}], got {scenario.map.num_labels!r}"
         )
     # Each embedded config checks itself; the field path makes its message point into the file.
-    for field in ("robot", "ordered_place", "map", "look_around", "gating", "visualization",
-                  "faults", "camera_source"):
+    for field in ("robot", "ordered_place", "item_sleep", "map", "look_around", "gating",
+                  "visualization", "faults", "camera_source"):
         try:
             getattr(scenario, field).validate(field)
         except ValueError as error:
