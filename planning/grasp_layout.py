@@ -60,7 +60,9 @@ class GraspCandidatesConfig:
         low_pitch_penalty: Score lost by a front pinch pitched only as the forearm needs (see
             ``_front_candidate``): tried after the usual pitch.
         blocked_voxel_penalty: Score lost per voxel of another item inside the fingers.
-        max_blocked_voxels: More voxels than this inside the fingers refuse the candidate.
+        max_blocked_voxels: More voxels than this inside the fingers refuse the candidate (a
+            few are the FCN's stray labels on the target's own border; a neighbour's side
+            between the fingers is dozens).
         top_fingertip_floor_clearance_m: A top pinch's fingertips stay this far above the floor.
         ceiling_clearance_m: Room kept between the forearm and the bin's ceiling.
         min_pad_contact_m: Where a pad meets the item's side must be at least this wide in
@@ -82,10 +84,10 @@ class GraspCandidatesConfig:
     other_arm_penalty: float = 0.15
     low_pitch_penalty: float = 0.05
     blocked_voxel_penalty: float = 0.05
-    max_blocked_voxels: int = 3
+    max_blocked_voxels: int = 10
     top_fingertip_floor_clearance_m: float = 0.008
     ceiling_clearance_m: float = 0.0
-    min_pad_contact_m: float = 0.01
+    min_pad_contact_m: float = 0.005
     top_tilts_deg: list[float] = dataclasses.field(default_factory=lambda: [30.0, 45.0])
     tilted_top_penalty: float = 0.0005
 

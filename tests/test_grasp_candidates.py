@@ -81,13 +81,15 @@ def test_a_candidate_blocked_by_a_neighbour_loses():
     # A neighbour's voxels exactly where the + finger of that pinch closes.
     tool_Bin = X_WBin.inverse() @ clear.decision.X_WToolGrasp.translation()
     finger_y = tool_Bin[1] + clear.decision.finger_open_m + FINGER_PAD_THICKNESS_M / 2
+    # A neighbour's side, 5 mm voxels over 2 cm by 1.5 cm of the pad's place: more than a
+    # few stray labels.
     grid = np.stack(np.meshgrid(
-        [tool_Bin[0] - 0.01, tool_Bin[0], tool_Bin[0] + 0.01], [finger_y],
-        [tool_Bin[2] - 0.005, tool_Bin[2] + 0.005], indexing="ij"), -1).reshape(-1, 3)
+        tool_Bin[0] + np.arange(-0.01, 0.0101, 0.005), [finger_y],
+        tool_Bin[2] + np.arange(-0.0075, 0.0076, 0.005), indexing="ij"), -1).reshape(-1, 3)
     obstacles_W = X_WBin.multiply(grid.T).T
     blocked = grasp_candidates(box, X_WShelf, BIN, X_WBase, obstacle_points_W=obstacles_W)
     same = [c for c in blocked if c.name == clear.name][0]
-    assert same.blocked_voxels >= 4
+    assert same.blocked_voxels > GraspCandidatesConfig().max_blocked_voxels
     assert "voxels of another item inside the fingers" in same.refused
     assert same.score < clear.score
     assert blocked[0].name != clear.name
