@@ -145,10 +145,14 @@ class ItemSleeper:
                 robot[2].append(bounding_radius_m(inspector.GetShape(g)))
         self._robot = _Spheres(robot[0], np.array(robot[1]).reshape(-1, 3), np.array(robot[2]))
         moving = {station.humanoid, *station.items.values()}
+
+        def is_static(geometry_id) -> bool:
+            body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry_id))
+            return body is None or body.model_instance() not in moving
+
         self._static = GeometrySet([
             g for g in inspector.GetAllGeometryIds()
-            if inspector.GetProximityProperties(g) is not None
-            and plant.GetBodyFromFrameId(inspector.GetFrameId(g)).model_instance() not in moving
+            if inspector.GetProximityProperties(g) is not None and is_static(g)
         ])
         self._quiet_s = np.zeros(len(self._names))
         self._anchors = [None] * len(self._names)
