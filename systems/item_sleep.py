@@ -118,7 +118,8 @@ class ItemSleeper:
         self._names = list(station.items)
         self._joints = []
         self._geometries = []
-        item_spheres = ([], [], [])
+        self._item_bodies = []
+        radii = []
         for name in self._names:
             instance = station.items[name]
             self._joints.append([
@@ -131,11 +132,9 @@ class ItemSleeper:
             # One sphere about the body's origin holding every geometry of the item.
             reach = [np.linalg.norm(inspector.GetPoseInFrame(g).translation())
                      + bounding_radius_m(inspector.GetShape(g)) for g in ids]
-            item_spheres[0].append(body)
-            item_spheres[1].append(np.zeros(3))
-            item_spheres[2].append(max(reach, default=0.0))
-        self._items = _Spheres(item_spheres[0], np.array(item_spheres[1]).reshape(-1, 3),
-                               np.array(item_spheres[2]))
+            self._item_bodies.append(body)
+            radii.append(max(reach, default=0.0))
+        self._item_radius_m = np.array(radii)
         robot = ([], [], [])
         for index in plant.GetBodyIndices(station.humanoid):
             body = plant.get_body(index)
@@ -178,15 +177,15 @@ class ItemSleeper:
         self._last_time_s = time_s
         asleep = np.array([f is not None for f in self._filters])
         self.asleep_item_s += dt * int(asleep.sum())
-        moving = np.array([
-            not asleep[i] and self._moved(i, plant.EvalBodyPoseInWorld(plant_context, body))
-            for i, body in enumerate(self._items.bodies)
-        ])
+        X_WItems = [plant.EvalBodyPoseInWorld(plant_context, body) for body in self._item_bodies]
+        moving = np.array([not asleep[i] and self._moved(i, X_WItem)
+                           for i, X_WItem in enumerate(X_WItems)])
         self._quiet_s = np.where(moving, 0.0, self._quiet_s + dt)
-        near = self._near_robot(plant, plant_context)
-        items_W = self._items.centers_W(plant, plant_context)
+        # Each item's sphere is about its body's origin.
+        items_W = np.array([X_WItem.translation() for X_WItem in X_WItems]).reshape(-1, 3)
+        near = self._near_robot(plant, plant_context, items_W)
         gap = (np.linalg.norm(items_W[:, None] - items_W[None], axis=2)
-               - self._items.radius_m[:, None] - self._items.radius_m[None])
+               - self._item_radius_m[:, None] - self._item_radius_m[None])
         touching = (gap < self._config.wake_distance_m) & ~np.eye(len(self._names), dtype=bool)
         # A moving item wakes what it comes near, and so does an item the robot comes near (the
         # robot may push it into them before the next call).
@@ -219,38 +218,38 @@ class ItemSleeper:
         """Whether item ``i`` left its anchor pose (which then moves to where it is)."""
         anchor = self._anchors[i]
         if anchor is not None:
-            R = (anchor.rotation().inverse() @ X_WItem.rotation()).matrix()
-            angle_deg = np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+            R = anchor.rotation().inverse() @ X_WItem.rotation()
+            angle_deg = np.degrees(abs(R.ToAngleAxis().angle()))
             if (np.linalg.norm(X_WItem.translation() - anchor.translation())
                     <= self._config.max_drift_m and angle_deg <= self._config.max_drift_deg):
                 return False
         self._anchors[i] = X_WItem
         return True
 
-    def _near_robot(self, plant, plant_context: Context) -> np.ndarray:
+    def _near_robot(self, plant, plant_context: Context, items_W: np.ndarray) -> np.ndarray:
         robot_W = self._robot.centers_W(plant, plant_context)
-        items_W = self._items.centers_W(plant, plant_context)
         gap = (np.linalg.norm(items_W[:, None] - robot_W[None], axis=2)
-               - self._items.radius_m[:, None] - self._robot.radius_m[None])
+               - self._item_radius_m[:, None] - self._robot.radius_m[None])
         return (gap < self._config.wake_distance_m).any(axis=1)
+
+    def _filter_manager(self, diagram_context: Context):
+        """The collision filters of the scene graph's context (the transient declarations)."""
+        scene_graph = self._station.scene_graph
+        return scene_graph.collision_filter_manager(
+            scene_graph.GetMyMutableContextFromRoot(diagram_context)
+        )
 
     def _sleep(self, i: int, plant_context: Context, diagram_context: Context) -> None:
         for joint in self._joints[i]:
             joint.Lock(plant_context)
-        manager = self._station.scene_graph.collision_filter_manager(
-            self._station.scene_graph.GetMyMutableContextFromRoot(diagram_context)
-        )
-        self._filters[i] = manager.ApplyTransient(
+        self._filters[i] = self._filter_manager(diagram_context).ApplyTransient(
             CollisionFilterDeclaration().ExcludeBetween(GeometrySet(self._geometries[i]),
                                                          self._static)
         )
         self.sleeps += 1
 
     def _wake(self, i: int, plant_context: Context, diagram_context: Context) -> None:
-        manager = self._station.scene_graph.collision_filter_manager(
-            self._station.scene_graph.GetMyMutableContextFromRoot(diagram_context)
-        )
-        manager.RemoveDeclaration(self._filters[i])
+        self._filter_manager(diagram_context).RemoveDeclaration(self._filters[i])
         self._filters[i] = None
         for joint in self._joints[i]:
             joint.Unlock(plant_context)
