@@ -71,6 +71,23 @@ class OrderedPlace:
     size_m: list[float] = dataclasses.field(default_factory=lambda: [0.3, 0.4, 0.12])
     wall_thickness_m: float = 0.01
 
+    def wall_boxes_W(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The tote's bottom and four walls as world-axis boxes: name -> (size, center in W)."""
+        p_WBottom = np.asarray(self.p_WToteBottom_m, dtype=float)
+        size_x, size_y, size_z = (float(value) for value in self.size_m)
+        wall = float(self.wall_thickness_m)
+        boxes = {
+            "tote_bottom": ((size_x, size_y, wall), (0.0, 0.0, wall / 2)),
+            "tote_wall_xpos": ((wall, size_y, size_z), (size_x / 2 - wall / 2, 0.0, size_z / 2)),
+            "tote_wall_xneg": ((wall, size_y, size_z), (-size_x / 2 + wall / 2, 0.0, size_z / 2)),
+            "tote_wall_ypos": ((size_x, wall, size_z), (0.0, size_y / 2 - wall / 2, size_z / 2)),
+            "tote_wall_yneg": ((size_x, wall, size_z), (0.0, -size_y / 2 + wall / 2, size_z / 2)),
+        }
+        return {
+            name: (np.asarray(size), p_WBottom + np.asarray(p_BottomBox))
+            for name, (size, p_BottomBox) in boxes.items()
+        }
+
     def validate(self, prefix: str = "OrderedPlace") -> None:
         """Raises ValueError naming the first bad field and its value."""
         p = finite_vector(f"{prefix}.p_WToteBottom_m", self.p_WToteBottom_m)

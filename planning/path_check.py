@@ -1,4 +1,5 @@
-"""Does the robot's joint-space path between two planned postures stay clear of the shelf?
+"""Does the robot's joint-space path between two planned postures stay clear of the shelf (and
+the tote, when the planning model holds it)?
 
 The reach IK keeps each posture clear of the shelf, but the controller interpolates between
 postures in joint space, and the interpolation can sweep a hand through a divider (two postures

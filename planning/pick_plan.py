@@ -124,7 +124,7 @@ def plan_pick(
         ValueError: for malformed input.
     """
     grasp_config = grasp_config or GraspConfig()
-    model = build_planning_model(X_WShelf)
+    model = build_planning_model(X_WShelf, ordered_place)
     X_WBase = base_pose_W(q_now, base_indices)
     attempt = _CandidateTrial(model, q_now, ordered_place, grasp_config, reach_config,
                               base_indices, excluded)
@@ -234,6 +234,7 @@ def _plan_decision(
         grasp_config,
     )
     plan = plan_reach(model, q_now, decision, p_WToolPlace, reach_config)
+    plan.raise_first = raise_route(model, plan, q_now, base_indices)
     check_plan_path(model, plan, q_now, base_indices)
     return plan
 
@@ -314,15 +315,56 @@ def approach_waypoints(
     """From where the robot stands to the grasp: the arm is raised (base still) before stepping
     toward the shelf, so the hand never sweeps into it, or, when the pre-grasp stands farther
     back, the robot steps back first (raising the arm where it stands would reach past the
-    pre-grasp, into the shelf); then pre-grasp, into the bin, grasp."""
+    pre-grasp, into the bin, grasp. With ``plan.raise_first`` those joints move first, where
+    the robot stands, before any step and before the rest of the arm."""
     x, y, yaw = (int(index) for index in base_indices)
     heading = np.array([np.cos(q_now[yaw]), np.sin(q_now[yaw])])
     step = np.asarray(plan.q_pregrasp)[[x, y]] - np.asarray(q_now)[[x, y]]
     if float(step @ heading) < 0:
-        q_first = with_base_of(q_now, plan.q_pregrasp, base_indices)
+        raised = _raise_first(plan, q_now, plan.q_pregrasp)
+        q_first = with_base_of(raised[0] if raised else q_now, plan.q_pregrasp, base_indices)
+        way_out = [q_now, *raised, q_first]
     else:
         q_first = with_base_of(plan.q_pregrasp, q_now, base_indices)
-    return [q_now, q_first, plan.q_pregrasp, *plan.q_approach, plan.q_grasp]
+        way_out = [q_now, *_raise_first(plan, q_now, q_first), q_first]
+    return [*way_out, plan.q_pregrasp, *plan.q_approach, plan.q_grasp]
+
+
+def _raise_first(plan: ReachPlan, q_from: np.ndarray, q_to: np.ndarray) -> list[np.ndarray]:
+    """The posture between ``q_from`` and ``q_to`` with only ``plan.raise_first`` moved (none
+    when it is empty)."""
+    if not plan.raise_first:
+        return []
+    q_mid = np.array(q_from, dtype=float)
+    indices = list(plan.raise_first)
+    q_mid[indices] = np.asarray(q_to, dtype=float)[indices]
+    return [q_mid]
+
+
+def return_waypoints(
+    plan: ReachPlan, q_before_reach: np.ndarray, base_indices: Sequence[int]
+) -> list[np.ndarray]:
+    """From the pre-grasp (outside the bin) back to ``q_before_reach`` the way the approach came
+    (the pre-grasp itself not included)."""
+    way = approach_waypoints(plan, q_before_reach, base_indices)
+    return list(reversed(way[: 2 + bool(plan.raise_first)]))
+
+
+def raise_route(
+    model: PlanningModel, plan: ReachPlan, q_now: np.ndarray, base_indices: Sequence[int]
+) -> tuple[int, ...]:
+    """The joints the arm's raise from ``q_now`` moves first: none when the straight raise is
+    clear; else the arm's shoulder and elbow pitches (the hand swings up in front, in the arm's
+    own plane, before it turns out or the robot steps: a hand hanging beside the tote that turns
+    out first, or is carried sideways by a step, sweeps through its wall).
+    :func:`check_plan_path` still checks the route chosen."""
+    straight = approach_waypoints(plan, q_now, base_indices)[:3]
+    if path_clearance(model, straight).distance_m >= -PATH_PENETRATION_TOLERANCE_M:
+        return ()
+    return tuple(
+        int(model.plant.GetJointByName(f"{plan.arm}_{name}", model.humanoid).position_start())
+        for name in ("shoulder_pitch", "elbow_pitch")
+    )
 
 
 def blocked_approach_detail(
@@ -345,11 +387,12 @@ def blocked_approach_detail(
 
 
 def backout_waypoints(
-    plan: ReachPlan, q_measured: np.ndarray, q_before_reach: np.ndarray
+    plan: ReachPlan, q_measured: np.ndarray, q_before_reach: np.ndarray,
+    base_indices: Sequence[int],
 ) -> list[np.ndarray]:
     """From where a blocked approach stopped, back out the way it came: to the pre-grasp
     posture outside the bin, then to where the reach began."""
-    return [q_measured, plan.q_pregrasp, q_before_reach]
+    return [q_measured, plan.q_pregrasp, *return_waypoints(plan, q_before_reach, base_indices)]
 
 
 def lift_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:
@@ -389,8 +432,10 @@ __all__ = [
     "plan_pick",
     "planned_candidate",
     "planned_candidate_name",
+    "raise_route",
     "regrasp_waypoints",
     "retract_waypoints",
+    "return_waypoints",
     "target_points_array",
     "with_base_of",
 ]

@@ -1,12 +1,13 @@
 """Reach by inverse kinematics: pre-grasp, grasp, lift, retract and place postures.
 
-The IK runs on a *planning model*: a plant holding only the humanoid and the shelf welded at its
-**estimated** pose (the shelf localizer's output), so the plan never reads ground truth. Each
-posture is one ``InverseKinematics`` program on it:
+The IK runs on a *planning model*: a plant holding only the humanoid, the shelf welded at its
+**estimated** pose (the shelf localizer's output), so the plan never reads ground truth, and the
+ordered place's tote where the order says it stands. Each posture is one
+``InverseKinematics`` program on it:
 
 * the tool frame's position at its target (a small box) and its orientation (a small cone) — the
   approach along the shelf's -x into the bin, the closing axis as the grasp decided;
-* ``AddMinimumDistanceLowerBoundConstraint`` between the robot and the shelf;
+* ``AddMinimumDistanceLowerBoundConstraint`` between the robot and the shelf (and the tote);
 * only the chosen arm, the squat, the waist and (for a deep target) the base's planar position
   move; the other joints stay where the robot is;
 * a quadratic cost pulls toward the robot's current posture, so consecutive postures stay close.
@@ -19,6 +20,7 @@ The postures of a pick are planned in :mod:`shelfpick.planning.reach_plan` with
 import dataclasses
 
 import numpy as np
+from pydrake.geometry import Box, ProximityProperties
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
@@ -39,6 +41,7 @@ from shelfpick.models.humanoid import (
     WAIST_JOINTS,
     add_humanoid,
 )
+from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import add_shelf
 from shelfpick.planning.grasp import GraspDecision
 from shelfpick.planning.reach_seeds import aligned_arm_seed, forward_arm_seed
@@ -138,12 +141,22 @@ class PlanningModel:
         return frame.CalcPoseInWorld(context)
 
 
-def build_planning_model(X_WShelf: RigidTransform) -> PlanningModel:
-    """Builds the planning model with the shelf welded at the estimated ``X_WShelf``."""
+def build_planning_model(
+    X_WShelf: RigidTransform, ordered_place: OrderedPlace | None = None
+) -> PlanningModel:
+    """Builds the planning model with the shelf welded at the estimated ``X_WShelf`` and, given
+    ``ordered_place``, the tote's walls and bottom (the robot knows where its tote stands), so
+    that postures and paths keep clear of both."""
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     humanoid = add_humanoid(plant)
     add_shelf(plant, X_WShelf)
+    if ordered_place is not None:
+        for name, (size, p_WBox) in ordered_place.wall_boxes_W().items():
+            plant.RegisterCollisionGeometry(
+                plant.world_body(), RigidTransform(p_WBox), Box(*size), name,
+                ProximityProperties(),
+            )
     plant.Finalize()
     if plant.num_positions() != plant.num_positions(humanoid):
         raise RuntimeError("the planning model's positions must be the humanoid's only")
@@ -172,6 +185,9 @@ class ReachPlan:
         q_place: Tool over the tote.
         candidates: The grasp candidates considered (``GraspCandidate``s, with what happened to
             each tried); empty when the grasp came from the segment alone.
+        raise_first: Positions (planning-model indices) that the arm's raise from the starting
+            posture moves before the others (empty: all together); set when the straight raise
+            would sweep the hand through something beside the robot (the tote).
     """
 
     arm: str
@@ -183,6 +199,7 @@ class ReachPlan:
     q_retract: np.ndarray
     q_place: np.ndarray
     candidates: list = dataclasses.field(default_factory=list)
+    raise_first: tuple[int, ...] = ()
 
 
 def _free_joints(arm: str, move_base: bool, move_torso: bool = True) -> list[str]:

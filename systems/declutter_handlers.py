@@ -93,7 +93,7 @@ class DeclutterHandlers:
         q_plan = with_base_of(self._commanded_q(memory, t)[0], memory.q_standing,
                               self._base_indices)
         q_plan[self._index[SQUAT_JOINT]] = 0.0  # standing tall, as the target's plan starts
-        model = build_planning_model(memory.X_WShelf)
+        model = build_planning_model(memory.X_WShelf, self._ordered_place)
         tried: set[str] = set()
         failures = []
         # A grasp whose arm cannot carry the item to the set-down spot is dropped for the next

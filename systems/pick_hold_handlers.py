@@ -43,6 +43,7 @@ from shelfpick.planning.pick_plan import (
     planned_candidate,
     regrasp_waypoints,
     retract_waypoints,
+    return_waypoints,
 )
 from shelfpick.planning.place_check import check_posture, place_verdict
 from shelfpick.systems.pick_memory import (
@@ -126,9 +127,10 @@ class HoldAndPlaceHandlers:
         )
         # Out of the bin, then back where the first plan started: a posture the next plan's way
         # in is checked from (from the failed pre-grasp, a new one may sweep through the lip).
-        self._replan_after(
-            memory, t, [*retract_waypoints(memory.plan, q_now), memory.q_before_reach]
-        )
+        self._replan_after(memory, t, [
+            *retract_waypoints(memory.plan, q_now),
+            *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
+        ])
 
     def _approach_blocked(self, memory: PickMemory, t: float, q: np.ndarray, detail: str) -> None:
         """The hand never reached the grasp: back out the way in from where it stands (not from
@@ -139,7 +141,9 @@ class HoldAndPlaceHandlers:
             self._fail(memory, t, GRASP_FAILED, detail)
             return
         memory.log.append((t, f"approach blocked: {detail}; backing out to try another grasp"))
-        self._replan_after(memory, t, backout_waypoints(memory.plan, q, memory.q_before_reach))
+        self._replan_after(memory, t, backout_waypoints(
+            memory.plan, q, memory.q_before_reach, self._base_indices
+        ))
 
     def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray]) -> None:
         """Moves through ``waypoints``, then plans again (PLAN_REACH waits for the motion)."""

@@ -233,17 +233,10 @@ def _add_floor(plant: MultibodyPlant) -> None:
 def _add_ordered_place(plant: MultibodyPlant, place: OrderedPlace) -> None:
     """Adds the tote (an open box) and its pedestal as static world geometry."""
     p_WBottom = np.asarray(place.p_WToteBottom_m, dtype=float)
-    size_x, size_y, size_z = place.size_m
+    size_x, size_y, _ = place.size_m
     wall = place.wall_thickness_m
-    boxes = {
-        "tote_bottom": ((size_x, size_y, wall), (0.0, 0.0, wall / 2)),
-        "tote_wall_xpos": ((wall, size_y, size_z), (size_x / 2 - wall / 2, 0.0, size_z / 2)),
-        "tote_wall_xneg": ((wall, size_y, size_z), (-size_x / 2 + wall / 2, 0.0, size_z / 2)),
-        "tote_wall_ypos": ((size_x, wall, size_z), (0.0, size_y / 2 - wall / 2, size_z / 2)),
-        "tote_wall_yneg": ((size_x, wall, size_z), (0.0, -size_y / 2 + wall / 2, size_z / 2)),
-    }
-    for name, (size, p_BottomBox) in boxes.items():
-        _register_static_box(plant, name, size, p_WBottom + np.asarray(p_BottomBox), TOTE_RGBA)
+    for name, (size, p_WBox) in place.wall_boxes_W().items():
+        _register_static_box(plant, name, tuple(size), p_WBox, TOTE_RGBA)
     # The tote stands on its pedestal, so its floor can collide as a thicker slab below the floor's
     # top face: an item released over the tote lands on it without tunneling through a thin floor
     # in one time step.

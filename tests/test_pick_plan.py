@@ -11,6 +11,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from shelfpick.models.humanoid import BASE_JOINTS, add_humanoid, nominal_positions
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.planning.path_check import path_clearance
 from shelfpick.planning.pick_plan import (
     approach_waypoints,
     backout_waypoints,
@@ -20,12 +21,19 @@ from shelfpick.planning.pick_plan import (
     lift_waypoints,
     missing_target_detail,
     plan_pick,
+    raise_route,
     regrasp_waypoints,
     retract_waypoints,
+    return_waypoints,
     target_points_array,
     with_base_of,
 )
-from shelfpick.planning.reach import REACH_INFEASIBLE, ReachPlan, ReachPlanError
+from shelfpick.planning.reach import (
+    REACH_INFEASIBLE,
+    ReachPlan,
+    ReachPlanError,
+    build_planning_model,
+)
 
 BASE = (0, 1, 2)
 
@@ -92,6 +100,25 @@ def test_a_pre_grasp_standing_farther_back_steps_back_before_the_arm_rises(plan)
     assert list(approach[2]) == list(plan.q_pregrasp)
 
 
+def test_a_raise_first_route_moves_those_joints_first_and_returns_the_same_way(plan):
+    plan = dataclasses.replace(plan, raise_first=(3,))
+    q_now = posture((1.2, 0.1, 3.1), (0.0, 0.0))
+    approach = approach_waypoints(plan, q_now, BASE)
+    # Only position 3 moves first (to the raised arm's value), then the rest of the raise.
+    np.testing.assert_array_equal(approach[1], posture((1.2, 0.1, 3.1), (0.1, 0.0)))
+    np.testing.assert_array_equal(approach[2], posture((1.2, 0.1, 3.1), (0.1, 0.1)))
+    assert list(approach[3]) == list(plan.q_pregrasp)
+    back = return_waypoints(plan, q_now, BASE)
+    assert [list(q) for q in back] == [list(q) for q in reversed(approach[:3])]
+    # Stepping back, the arm swings up in front where it stands before the step.
+    q_near = posture((0.7, 0.0, 3.0), (0.0, 0.0))
+    approach = approach_waypoints(plan, q_near, BASE)
+    np.testing.assert_array_equal(approach[1], posture((0.7, 0.0, 3.0), (0.1, 0.0)))
+    np.testing.assert_array_equal(approach[2], posture((1, 0, 3), (0.1, 0.0)))
+    assert list(approach[3]) == list(plan.q_pregrasp)
+    assert return_waypoints(dataclasses.replace(plan, raise_first=()), q_near, BASE)[-1] is q_near
+
+
 def test_lift_retract_and_regrasp_follow_the_way_in(plan):
     q_now = plan.q_grasp
     assert lift_waypoints(plan, q_now) == [q_now, plan.q_lift]
@@ -109,7 +136,9 @@ def test_a_hand_short_of_its_grasp_is_blocked_and_backs_out_the_way_in(plan):
     detail = blocked_approach_detail(np.array([0.42, 0.29, 1.17]), plan, 0.02)
     assert detail.startswith("the hand stopped 308 mm short of the grasp at [0.42, 0.29, 1.17]")
     q_stuck, q_start = posture((1, 0, 3), (0.25, 0.2)), posture((1.2, 0, 3), (0.0, 0.0))
-    assert backout_waypoints(plan, q_stuck, q_start) == [q_stuck, plan.q_pregrasp, q_start]
+    back = backout_waypoints(plan, q_stuck, q_start, BASE)
+    assert back[:2] == [q_stuck, plan.q_pregrasp]
+    np.testing.assert_array_equal(back[-1], q_start)
 
 
 @pytest.fixture(scope="module")
@@ -144,3 +173,27 @@ def test_an_item_wider_than_the_gripper_is_reach_infeasible(robot):
         plan_pick(points, centroid, RigidTransform(), "bin_H", OrderedPlace(), q, base)
     assert info.value.reason == REACH_INFEASIBLE
     assert "0.240 m wide" in info.value.detail
+
+
+def test_a_raise_that_would_sweep_the_hand_through_the_tote_swings_up_in_front_first():
+    model = build_planning_model(RigidTransform(), OrderedPlace())
+    plant, humanoid = model.plant, model.humanoid
+    index = {n: plant.GetJointByName(n, humanoid).position_start() for n in (
+        "base_x", "base_y", "base_yaw", "left_shoulder_pitch", "left_shoulder_roll",
+        "left_elbow_pitch")}
+    base = [index[n] for n in BASE_JOINTS]
+    # Hanging beside the tote, the left arm is raised forward and turned out at once.
+    q_rest = nominal_positions(plant, humanoid, (1.15, 0.0, np.pi))
+    q_raised = q_rest.copy()
+    for name, value in (("shoulder_pitch", -1.4), ("shoulder_roll", 1.0), ("elbow_pitch", -0.6)):
+        q_raised[index[f"left_{name}"]] = value
+    plan = ReachPlan(arm="left", grasp=None, q_pregrasp=q_raised, q_approach=[q_raised],
+                     q_grasp=q_raised, q_lift=q_raised, q_retract=q_raised, q_place=q_raised)
+    straight = path_clearance(model, [q_rest, q_raised])
+    assert straight.distance_m < -0.01 and "tote" in straight.bodies
+    plan.raise_first = raise_route(model, plan, q_rest, base)
+    assert plan.raise_first == (index["left_shoulder_pitch"], index["left_elbow_pitch"])
+    assert path_clearance(model, approach_waypoints(plan, q_rest, base)[:4]).distance_m > 0
+    # Without the tote in the model the straight raise is clear, and nothing changes.
+    no_tote = build_planning_model(RigidTransform())
+    assert raise_route(no_tote, dataclasses.replace(plan, raise_first=()), q_rest, base) == ()
