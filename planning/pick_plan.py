@@ -315,8 +315,9 @@ def approach_waypoints(
     """From where the robot stands to the grasp: the arm is raised (base still) before stepping
     toward the shelf, so the hand never sweeps into it, or, when the pre-grasp stands farther
     back, the robot steps back first (raising the arm where it stands would reach past the
-    pre-grasp, into the bin, grasp. With ``plan.raise_first`` those joints move first, where
-    the robot stands, before any step and before the rest of the arm."""
+    pre-grasp, into the shelf); then pre-grasp, into the bin, grasp. With ``plan.raise_first``
+    those joints move first, where the robot stands, before any step and before the rest of
+    the arm."""
     x, y, yaw = (int(index) for index in base_indices)
     heading = np.array([np.cos(q_now[yaw]), np.sin(q_now[yaw])])
     step = np.asarray(plan.q_pregrasp)[[x, y]] - np.asarray(q_now)[[x, y]]
