@@ -391,9 +391,15 @@ def backout_waypoints(
     plan: ReachPlan, q_measured: np.ndarray, q_before_reach: np.ndarray,
     base_indices: Sequence[int],
 ) -> list[np.ndarray]:
-    """From where a blocked approach stopped, back out the way it came: to the pre-grasp
-    posture outside the bin, then to where the reach began."""
-    return [q_measured, plan.q_pregrasp, *return_waypoints(plan, q_before_reach, base_indices)]
+    """From where a blocked approach stopped, back out the way it came: through the approach's
+    postures before the one the arm stands nearest (in joint space) to the pre-grasp outside
+    the bin (a straight joint-space line from inside the bin would sweep the open hand through
+    the neighbours), then to where the reach began."""
+    way_in = [plan.q_pregrasp, *plan.q_approach, plan.q_grasp]
+    q = np.asarray(q_measured, dtype=float)
+    nearest = int(np.argmin([np.linalg.norm(q - np.asarray(w, dtype=float)) for w in way_in]))
+    back = list(reversed(way_in[: max(nearest, 1)]))
+    return [q_measured, *back, *return_waypoints(plan, q_before_reach, base_indices)]
 
 
 def lift_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:

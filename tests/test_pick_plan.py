@@ -139,6 +139,10 @@ def test_a_hand_short_of_its_grasp_is_blocked_and_backs_out_the_way_in(plan):
     back = backout_waypoints(plan, q_stuck, q_start, BASE)
     assert back[:2] == [q_stuck, plan.q_pregrasp]
     np.testing.assert_array_equal(back[-1], q_start)
+    # Stopped nearly at the grasp, deep in the bin: up and out through the approach's postures.
+    q_deep = posture((1, 0, 3), (0.38, 0.39))
+    back = backout_waypoints(plan, q_deep, q_start, BASE)
+    assert back[:4] == [q_deep, plan.q_approach[1], plan.q_approach[0], plan.q_pregrasp]
 
 
 @pytest.fixture(scope="module")
