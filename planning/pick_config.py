@@ -58,6 +58,11 @@ class PickingControllerConfig:
         max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
             backs out and the next candidate is planned; so too after a carry that left the
             tote empty without a slip felt (the item never left its bin).
+        max_relooks: How many times the robot looks around again before it plans the next
+            candidate, when the failed grasp's hand touched the bin's contents (an approach held
+            back, fingers that closed on nothing or on something else, a carry that left the
+            tote empty): what the hand pushed is no longer where the map saw it (0: plan the
+            next candidate on the map as it is).
         place_check: After the release, withdraw the arm and look into the tote with the head
             camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
             DONE only when the tote holds something the segmenter labels the target, else it
@@ -100,6 +105,7 @@ class PickingControllerConfig:
     max_recloses: int = 4
     max_ik_candidates: int = 4
     max_grasp_attempts: int = 2
+    max_relooks: int = 1
     place_check: bool = True
     place_check_settle_s: float = 1.0
     place_check_min_pixels: int = 40
@@ -129,7 +135,7 @@ class PickingControllerConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{prefix}.{name} must be > 0, got {value!r}")
-        for name in ("drop_retries", "max_recloses"):
+        for name in ("drop_retries", "max_recloses", "max_relooks"):
             value = getattr(self, name)
             if isinstance(value, bool) or int(value) != value or value < 0:
                 raise ValueError(f"{prefix}.{name} must be an integer >= 0, got {value!r}")

@@ -391,8 +391,11 @@ class PickMeasurer:
         )
         self._last_revision = revision
         self._observe_view(context, t, camera_speed, revision)
-        # The map the reach plans on: a declutter move looks again before it.
+        # The map the reach plans on: a declutter move looks again before it, and so does a
+        # failed grasp whose hand touched the bin (the next plan's map is measured again).
         looking = (PickMode.LOCALIZE_SHELF, PickMode.LOOK_AROUND, PickMode.DECLUTTER)
+        if mode == PickMode.LOOK_AROUND and self.final is not None:
+            self.final = None
         if self.final is None and mode not in looking:
             self.final = self._measure_map(context).as_dict()
             self.final_map = self._eval(systems.perception.fusion, "map", context)

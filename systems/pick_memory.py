@@ -97,6 +97,9 @@ class PickMemory:
             look-around (a declutter move starts another); ``look_search_queue`` the fixed views
             left to search while the target is not found (None before the search).
         declutter_moves: Each declutter move: the item moved, where to, and how it went.
+        relooks_used: How many times the robot looked around again after a failed grasp whose
+            hand touched the bin's contents; ``relook_pending`` says it will, once it has backed
+            out.
 
     The rest is the state machine's own: the commanded ``trajectory`` and ``gripper`` ramp, the
     view or place phase and when it (or the mode) began, the views and the current one.
@@ -137,6 +140,8 @@ class PickMemory:
     declutter_phase: DeclutterPhase = DeclutterPhase.APPROACH
     declutter_plans: tuple | None = None
     declutter_moves: list[dict] = dataclasses.field(default_factory=list)
+    relooks_used: int = 0
+    relook_pending: bool = False
     log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
 
     def __deepcopy__(self, memo):

@@ -21,7 +21,9 @@ Modes (a :class:`PickMode` in abstract state)::
   (``grasp_failed``), stopped wider than the fitted item (``grasp_failed``), closing further
   while carrying (grasp again ``drop_retries`` times, then ``dropped``). After the release the
   arm withdraws and the head camera looks into the tote (``pixels_in_tote``): DONE only when
-  something lies there, else ``place_failed``.
+  something lies there, else ``place_failed``. A failed grasp backs out and plans the next
+  candidate (``max_grasp_attempts``); when its hand touched the bin's contents, the robot looks
+  around again first (``max_relooks``: PLAN_REACH -> LOOK_AROUND -> PLAN_REACH).
 
 Inputs: ``humanoid_state``, ``X_WShelf``, ``shelf_status`` (with a ``source`` attribute),
 ``centroid_W``, ``target_points_W``, ``fusion_stats`` (unread); optional ``target_fit`` (a
@@ -396,6 +398,14 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         # stored trajectory, so the Calc methods stay cheap and pure functions of the context.
         if t < memory.replan_after_s:
             return  # backing out of a failed grasp
+        if memory.relook_pending:
+            # The failed grasp's hand touched the bin's contents: what it pushed is no longer
+            # where the map saw it.
+            memory.relook_pending = False
+            memory.relooks_used += 1
+            memory.log.append((t, "the hand touched the bin's contents: looking around again"))
+            self._enter_look_around(context, memory, t)
+            return
         centroid_W = np.asarray(self._centroid_port.Eval(context), dtype=float)
         points_W = target_points_array(self._points_port.Eval(context))
         missing = missing_target_detail(points_W, centroid_W)

@@ -7,6 +7,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from test_picking_controller import Alone, dumbbell_points, no_look_config
 
 from shelfpick.perception.model_fit import ModelFit, model_primitive
+from shelfpick.planning.look_around import LookAroundConfig
 from shelfpick.systems.picking_controller import (
     DROPPED,
     GRASP_FAILED,
@@ -230,3 +231,31 @@ def test_a_blocked_approach_on_the_last_attempt_fails_the_grasp(dumbbell):
     assert memory.mode == PickMode.FAILED and memory.failure_reason == GRASP_FAILED
     assert "short of the grasp" in memory.failure_detail
 
+
+
+@pytest.mark.parametrize("max_relooks, look_arounds", [(1, 2), (0, 1)])
+def test_a_hand_that_touched_the_bin_looks_around_again_before_the_next_plan(
+    dumbbell, max_relooks, look_arounds
+):
+    # Held back on the way in (track=False), the hand pushed whatever held it: the map no longer
+    # shows where that is, so the robot looks again (once) before it plans the next candidate.
+    points, centroid, fit = dumbbell
+    look = LookAroundConfig(standing_heights_lowered_m=[0.0], head_pitch_offsets_deg=[0, 15],
+                            settle_before_view_s=0.1)
+    config = no_look_config(capture_s=0.2, max_relooks=max_relooks)
+    alone = with_fit_and_tote(
+        Alone(config, points, centroid, look_around=look, track=False), fit
+    )
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.FAILED}, 90.0)
+    assert memory.failure_reason == GRASP_FAILED
+    assert [a["result"][:16] for a in memory.grasp_attempts] == ["approach blocked"] * 2
+    entries = [entry for _, entry in memory.log]
+    assert entries.count("LOOK_AROUND") == look_arounds
+    assert memory.relooks_used == look_arounds - 1
+    again = [i for i, entry in enumerate(entries) if "looking around again" in entry]
+    assert len(again) == look_arounds - 1
+    if again:
+        # After the first attempt's back-out, before the second plan.
+        plans = [i for i, entry in enumerate(entries) if entry.startswith("plan: ")]
+        assert plans[0] < again[0] < plans[1]
