@@ -61,8 +61,9 @@ class PickingControllerConfig:
         max_relooks: How many times the robot looks around again before it plans the next
             candidate, when the failed grasp's hand touched the bin's contents (an approach held
             back, fingers that closed on nothing or on something else, a carry that left the
-            tote empty): what the hand pushed is no longer where the map saw it (0: plan the
-            next candidate on the map as it is).
+            tote empty): what the hand pushed is no longer where the map saw it, so the map
+            starts anew (the controller's ``map_epoch``); 0: plan the next candidate on the map
+            as it is.
         place_check: After the release, withdraw the arm and look into the tote with the head
             camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
             DONE only when the tote holds something the segmenter labels the target, else it

@@ -255,7 +255,8 @@ def check_plan_path(
         ("retract", retract_waypoints(plan, plan.q_lift)),
     )
     for phase, waypoints in phases:
-        clearance = path_clearance(model, waypoints)
+        with model.tote_checked_for(plan.arm):
+            clearance = path_clearance(model, waypoints)
         if clearance.distance_m < min_distance_m:
             raise ReachPlanError(
                 REACH_INFEASIBLE,
@@ -360,7 +361,9 @@ def raise_route(
     out first, or is carried sideways by a step, sweeps through its wall).
     :func:`check_plan_path` still checks the route chosen."""
     straight = approach_waypoints(plan, q_now, base_indices)[:3]
-    if path_clearance(model, straight).distance_m >= -PATH_PENETRATION_TOLERANCE_M:
+    with model.tote_checked_for(plan.arm):
+        clearance = path_clearance(model, straight)
+    if clearance.distance_m >= -PATH_PENETRATION_TOLERANCE_M:
         return ()
     return tuple(
         int(model.plant.GetJointByName(f"{plan.arm}_{name}", model.humanoid).position_start())

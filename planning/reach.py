@@ -2,12 +2,12 @@
 
 The IK runs on a *planning model*: a plant holding only the humanoid, the shelf welded at its
 **estimated** pose (the shelf localizer's output), so the plan never reads ground truth, and the
-ordered place's tote where the order says it stands. Each posture is one
-``InverseKinematics`` program on it:
+ordered place's tote where the order says it stands (for the path check only). Each posture is
+one ``InverseKinematics`` program on it:
 
 * the tool frame's position at its target (a small box) and its orientation (a small cone) — the
   approach along the shelf's -x into the bin, the closing axis as the grasp decided;
-* ``AddMinimumDistanceLowerBoundConstraint`` between the robot and the shelf (and the tote);
+* ``AddMinimumDistanceLowerBoundConstraint`` between the robot and the shelf;
 * only the chosen arm, the squat, the waist and (for a deep target) the base's planar position
   move; the other joints stay where the robot is;
 * a quadratic cost pulls toward the robot's current posture, so consecutive postures stay close.
@@ -17,10 +17,17 @@ The postures of a pick are planned in :mod:`shelfpick.planning.reach_plan` with
 ``reach_infeasible`` and a detail.
 """
 
+import contextlib
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import Box, ProximityProperties
+from pydrake.geometry import (
+    Box,
+    CollisionFilterDeclaration,
+    GeometrySet,
+    ProximityProperties,
+    SceneGraph,
+)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
@@ -125,9 +132,40 @@ class PlanningModel:
     humanoid: ModelInstanceIndex
     X_WShelf: RigidTransform
     context: Context
+    scene_graph: SceneGraph | None = None
+    tote_geometries: tuple = ()
 
     def plant_context(self) -> Context:
         return self.plant.GetMyMutableContextFromRoot(self.context)
+
+    def _filter_manager(self):
+        return self.scene_graph.collision_filter_manager(
+            self.scene_graph.GetMyMutableContextFromRoot(self.context)
+        )
+
+    @contextlib.contextmanager
+    def tote_checked_for(self, arm: str):
+        """Within it, collision queries on the model also see the tote against ``arm``'s links.
+        Outside it the tote is filtered out: the reach IK keeps the postures clear of the shelf,
+        and the other arm, hanging still beside the tote, is not what the plan moves."""
+        if not self.tote_geometries:
+            yield
+            return
+        arm_geometries = [
+            geometry
+            for index in self.plant.GetBodyIndices(self.humanoid)
+            if self.plant.get_body(index).name().startswith(f"{arm}_")
+            for geometry in self.plant.GetCollisionGeometriesForBody(self.plant.get_body(index))
+        ]
+        declaration = CollisionFilterDeclaration().AllowBetween(
+            GeometrySet(list(self.tote_geometries)), GeometrySet(arm_geometries)
+        )
+        manager = self._filter_manager()
+        transient = manager.ApplyTransient(declaration)
+        try:
+            yield
+        finally:
+            manager.RemoveDeclaration(transient)
 
     def joint_index(self, joint_name: str) -> int:
         """Returns the position index of a one-dof joint."""
@@ -145,29 +183,42 @@ def build_planning_model(
     X_WShelf: RigidTransform, ordered_place: OrderedPlace | None = None
 ) -> PlanningModel:
     """Builds the planning model with the shelf welded at the estimated ``X_WShelf`` and, given
-    ``ordered_place``, the tote's walls and bottom (the robot knows where its tote stands), so
-    that postures and paths keep clear of both."""
+    ``ordered_place``, the tote's walls and bottom (the robot knows where its tote stands),
+    which collision queries see only inside :meth:`PlanningModel.tote_checked_for`."""
     builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     humanoid = add_humanoid(plant)
     add_shelf(plant, X_WShelf)
+    tote = []
     if ordered_place is not None:
         for name, (size, p_WBox) in ordered_place.wall_boxes_W().items():
-            plant.RegisterCollisionGeometry(
+            tote.append(plant.RegisterCollisionGeometry(
                 plant.world_body(), RigidTransform(p_WBox), Box(*size), name,
                 ProximityProperties(),
-            )
+            ))
     plant.Finalize()
     if plant.num_positions() != plant.num_positions(humanoid):
         raise RuntimeError("the planning model's positions must be the humanoid's only")
     diagram = builder.Build()
-    return PlanningModel(
+    model = PlanningModel(
         diagram=diagram,
         plant=plant,
         humanoid=humanoid,
         X_WShelf=X_WShelf,
         context=diagram.CreateDefaultContext(),
+        scene_graph=scene_graph,
+        tote_geometries=tuple(tote),
     )
+    if tote:
+        robot = [
+            geometry
+            for index in plant.GetBodyIndices(humanoid)
+            for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))
+        ]
+        model._filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeBetween(GeometrySet(tote), GeometrySet(robot))
+        )
+    return model
 
 
 @dataclasses.dataclass

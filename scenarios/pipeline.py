@@ -198,6 +198,8 @@ def add_pipeline(
         builder.Connect(perception.target_points_W, controller.GetInputPort("target_points_W"))
         builder.Connect(perception.fusion_stats, controller.GetInputPort("fusion_stats"))
         builder.Connect(perception.map, controller.GetInputPort("map"))
+        builder.Connect(controller.GetOutputPort("map_epoch"),
+                        perception.fusion.GetInputPort("map_epoch"))
         fit = builder.AddNamedSystem(
             "target_model_fit", TargetModelFitSystem(item_by_name(scenario.target.item))
         )

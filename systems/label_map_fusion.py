@@ -8,7 +8,9 @@ Ports:
 * inputs ``depth_image`` (ImageDepth32F, m), ``probabilities`` ((H, W, N) float32, abstract),
   ``X_WC`` (RigidTransform), ``V_WC`` (6-vector ``[w; v]``, the camera's spatial velocity in
   world, from the camera source), ``clip_box``
-  (abstract ``BinBox`` in world, or None while the shelf is not localized);
+  (abstract ``BinBox`` in world, or None while the shelf is not localized), optional ``map_epoch``
+  (1-vector: the first frame fused after it rises starts a new map; the controller raises it when
+  it looks around again after its hand touched the bin's contents);
 * outputs ``map`` (the ``LabelOccupancyMap``, or None before the first fused frame),
   ``fusion_stats``
   (:class:`FusionStats`), ``last_frame_points_W`` ((M, 3) float32, the last fused frame's points
@@ -38,7 +40,7 @@ State. The map lives in abstract state copy-on-write: a fused frame integrates i
 map and stores the copy, so contexts never share a mutable map, while skipped frames (and Drake's
 per-step state copies) cost nothing (:class:`FusionState` copies share the map object, which is
 never modified in place once stored). The map is built at the first fused frame from that frame's
-clip box and keeps that grid afterwards.
+clip box and keeps that grid afterwards (until ``map_epoch`` rises).
 """
 
 import copy
@@ -130,6 +132,7 @@ class FusionState:
     stats: FusionStats = dataclasses.field(default_factory=FusionStats)
     fused_this_still: int = 0
     revision: int = 0
+    epoch: int = 0
     last_frame_points_W: np.ndarray = dataclasses.field(
         default_factory=lambda: np.zeros((0, 3), np.float32)
     )
@@ -192,6 +195,8 @@ class LabelMapFusion(LeafSystem):
         )
         self._V_WC_port = self.DeclareVectorInputPort("V_WC", 6)
         self._clip_box_port = self.DeclareAbstractInputPort("clip_box", Value[object](None))
+        # Optional: the first frame fused after it rises starts a new map.
+        self._epoch_port = self.DeclareVectorInputPort("map_epoch", 1)
         self._state_index = self.DeclareAbstractState(Value[object](FusionState()))
         state_only = {self.abstract_state_ticket(self._state_index)}
         self.DeclareAbstractOutputPort(
@@ -319,6 +324,11 @@ class LabelMapFusion(LeafSystem):
             dataclasses.replace(state, stats=stats)
         )
 
+    def _epoch(self, context: Context) -> int:
+        if not self._epoch_port.HasValue(context):
+            return 0
+        return int(self._epoch_port.Eval(context)[0])
+
     def _fuse(self, context: Context, state: FusionState) -> tuple[FusionState, str, str]:
         clip_box = self._clip_box_port.Eval(context)
         depth_image = self._depth_port.Eval(context)
@@ -328,7 +338,8 @@ class LabelMapFusion(LeafSystem):
             depth = np.asarray(depth_image.data)[:, :, 0] if depth_image.size() else np.zeros(
                 (0, 0), np.float32
             )
-            if state.label_map is None:
+            epoch = self._epoch(context)
+            if state.label_map is None or epoch > state.epoch:
                 label_map = LabelOccupancyMap(
                     clip_box.X_ShelfBin, clip_box.size_m, self._map_config,
                     target_label=self._target_label,
@@ -355,6 +366,7 @@ class LabelMapFusion(LeafSystem):
                 stats=stats,
                 fused_this_still=state.fused_this_still + 1,
                 revision=state.revision + 1,
+                epoch=epoch,
                 last_frame_points_W=points_W,
             ),
             "fused",

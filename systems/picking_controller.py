@@ -33,7 +33,8 @@ look-around) and ``pixels_in_tote`` (2-vector). It never reads true item poses.
 Outputs: ``humanoid_desired_state`` ([q_d, v_d] in actuator order), ``gripper_command`` (per-finger
 opening, m), ``mode``, ``mode_index``, ``failure_reason``, ``view_index`` (-1 outside the
 look-around), ``capturing``, ``clip_box`` (the target bin's ``BinBox`` from the latched shelf
-estimate: the map fusion's clip box).
+estimate: the map fusion's clip box), ``map_epoch`` (the looks around again so far: the map
+fusion's ``map_epoch``).
 
 Persistent data (a :class:`PickMemory`) is abstract state changed only by a periodic unrestricted
 update, which dispatches to one handler per mode; the Calc methods are pure functions of the
@@ -186,8 +187,8 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
             PickMode.DONE: self._handle_finished,
             PickMode.FAILED: self._handle_finished,
         }
-        self._declare_ports()
         self._memory_index = self.DeclareAbstractState(Value[object](PickMemory()))
+        self._declare_ports()
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.update_period_s, 0.0, self._update)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
 
@@ -228,6 +229,13 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         self.DeclareVectorOutputPort("view_index", 1, self._calc_view_index)
         self.DeclareVectorOutputPort("capturing", 1, self._calc_capturing)
         self.DeclareAbstractOutputPort("clip_box", lambda: Value[object](None), self._calc_clip_box)
+        # The map fusion starts a new map when this rises: a look-around after the hand touched
+        # the bin's contents looks at a bin whose old map shows items where they no longer are.
+        self.DeclareVectorOutputPort(
+            "map_epoch", 1,
+            lambda context, output: output.SetAtIndex(0, float(self.memory(context).relooks_used)),
+            prerequisites_of_calc={self.abstract_state_ticket(self._memory_index)},
+        )
 
     # ---- helpers ---------------------------------------------------------------------------
 

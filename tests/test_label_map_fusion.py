@@ -97,6 +97,22 @@ def test_unlimited_frames_per_still_fuse_every_tick_after_the_dwell():
     assert fusion.GetOutputPort("map").Eval(context).frames_integrated == 3
 
 
+def test_a_rising_map_epoch_starts_a_new_map_at_the_next_fused_frame():
+    fusion, context, simulator = _fusion_context(_config(max_frames_per_still=0))
+    simulator.AdvanceTo(0.55)  # unconnected: epoch 0, three frames into one map
+    assert fusion.GetOutputPort("map").Eval(context).frames_integrated == 3
+    fusion.GetInputPort("map_epoch").FixValue(context, [0.0])
+    simulator.AdvanceTo(0.65)
+    assert fusion.GetOutputPort("map").Eval(context).frames_integrated == 4
+    fusion.GetInputPort("map_epoch").FixValue(context, [1.0])
+    simulator.AdvanceTo(0.75)
+    fresh = fusion.GetOutputPort("map").Eval(context)
+    assert fresh.frames_integrated == 1  # the frame fused after the rise began a new map
+    simulator.AdvanceTo(0.85)
+    assert fusion.GetOutputPort("map").Eval(context).frames_integrated == 2
+    assert fusion.GetOutputPort("map_revision").Eval(context)[0] == 6
+
+
 def test_skips_while_moving_and_restarts_the_dwell_when_still_again():
     moving = np.array([0.0, 0.0, 0.0, 0.02, 0.0, 0.0])  # 2 cm/s > 1 cm/s
     fusion, context, simulator = _fusion_context(_config(), V_WC=moving)

@@ -253,6 +253,9 @@ def test_a_hand_that_touched_the_bin_looks_around_again_before_the_next_plan(
     entries = [entry for _, entry in memory.log]
     assert entries.count("LOOK_AROUND") == look_arounds
     assert memory.relooks_used == look_arounds - 1
+    # The map fusion starts a new map for the look-around again.
+    epoch = alone.controller.GetOutputPort("map_epoch").Eval(alone.context)[0]
+    assert epoch == look_arounds - 1
     again = [i for i, entry in enumerate(entries) if "looking around again" in entry]
     assert len(again) == look_arounds - 1
     if again:

@@ -193,11 +193,18 @@ def test_a_raise_that_would_sweep_the_hand_through_the_tote_swings_up_in_front_f
         q_raised[index[f"left_{name}"]] = value
     plan = ReachPlan(arm="left", grasp=None, q_pregrasp=q_raised, q_approach=[q_raised],
                      q_grasp=q_raised, q_lift=q_raised, q_retract=q_raised, q_place=q_raised)
-    straight = path_clearance(model, [q_rest, q_raised])
+    with model.tote_checked_for("left"):
+        straight = path_clearance(model, [q_rest, q_raised])
     assert straight.distance_m < -0.01 and "tote" in straight.bodies
+    # Outside the check, or for the other arm, the tote is not seen.
+    assert path_clearance(model, [q_rest, q_raised]).distance_m == np.inf
+    with model.tote_checked_for("right"):
+        assert path_clearance(model, [q_rest, q_raised]).distance_m == np.inf
     plan.raise_first = raise_route(model, plan, q_rest, base)
     assert plan.raise_first == (index["left_shoulder_pitch"], index["left_elbow_pitch"])
-    assert path_clearance(model, approach_waypoints(plan, q_rest, base)[:4]).distance_m > 0
+    with model.tote_checked_for("left"):
+        routed = path_clearance(model, approach_waypoints(plan, q_rest, base)[:4])
+    assert routed.distance_m > 0
     # Without the tote in the model the straight raise is clear, and nothing changes.
     no_tote = build_planning_model(RigidTransform())
     assert raise_route(no_tote, dataclasses.replace(plan, raise_first=()), q_rest, base) == ()
