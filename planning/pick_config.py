@@ -62,8 +62,8 @@ class PickingControllerConfig:
             candidate, when the failed grasp's hand touched the bin's contents (an approach held
             back, fingers that closed on nothing or on something else, a carry that left the
             tote empty): what the hand pushed is no longer where the map saw it, so the map
-            starts anew (the controller's ``map_epoch``); 0: plan the next candidate on the map
-            as it is.
+            starts anew (the controller's ``map_epoch``); 0 (the default, as measured in the
+            README's benchmark): plan the next candidate on the map as it is.
         place_check: After the release, withdraw the arm and look into the tote with the head
             camera (when the controller's ``pixels_in_tote`` input is connected); a pick is
             DONE only when the tote holds something the segmenter labels the target, else it
@@ -106,7 +106,7 @@ class PickingControllerConfig:
     max_recloses: int = 4
     max_ik_candidates: int = 4
     max_grasp_attempts: int = 2
-    max_relooks: int = 1
+    max_relooks: int = 0
     place_check: bool = True
     place_check_settle_s: float = 1.0
     place_check_min_pixels: int = 40
