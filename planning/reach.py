@@ -117,7 +117,8 @@ class ReachConfig:
 
 @dataclasses.dataclass
 class PlanningModel:
-    """The humanoid and the shelf at its estimated pose, for IK (positions = the humanoid's).
+    """The humanoid, the shelf at its estimated pose and the tote, for IK and the path check
+    (positions = the humanoid's).
 
     Attributes:
         diagram: Plant + SceneGraph (collision queries need the SceneGraph).
@@ -125,6 +126,9 @@ class PlanningModel:
         humanoid: The humanoid's instance.
         X_WShelf: The shelf pose the model was built with.
         context: A diagram context; IK programs use its plant context.
+        scene_graph: The model's SceneGraph (its context's collision filters).
+        tote_geometries: The tote's collision geometries (empty without an ordered place),
+            filtered out of every query but inside :meth:`tote_checked_for`.
     """
 
     diagram: Diagram

@@ -145,12 +145,12 @@ class HoldAndPlaceHandlers:
             memory.plan, q, memory.q_before_reach, self._base_indices
         ))
 
-    def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray],
-                      touched: bool = True) -> None:
-        """Moves through ``waypoints``, then plans again (PLAN_REACH waits for the motion);
-        when the hand ``touched`` the bin's contents, it looks around again first (within
-        ``max_relooks``)."""
-        memory.relook_pending = touched and memory.relooks_used < self._config.max_relooks
+    def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray]) -> None:
+        """Moves through ``waypoints``, then plans again (PLAN_REACH waits for the motion). Each
+        caller's hand touched the bin's contents (held back, closed on nothing or on something
+        else, a carry that delivered nothing), so within ``max_relooks`` the robot looks around
+        again first."""
+        memory.relook_pending = memory.relooks_used < self._config.max_relooks
         memory.trajectory = self._trajectory(t, waypoints)
         memory.replan_after_s = memory.trajectory.end_time()
         self._set_mode(memory, t, PickMode.PLAN_REACH)
