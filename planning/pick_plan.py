@@ -254,16 +254,16 @@ def check_plan_path(
         ("lift", lift_waypoints(plan, plan.q_grasp)),
         ("retract", retract_waypoints(plan, plan.q_lift)),
     )
-    for phase, waypoints in phases:
-        with model.tote_checked_for(plan.arm):
+    with model.tote_checked_for(plan.arm):
+        for phase, waypoints in phases:
             clearance = path_clearance(model, waypoints)
-        if clearance.distance_m < min_distance_m:
-            raise ReachPlanError(
-                REACH_INFEASIBLE,
-                f"the {phase} path passes {-clearance.distance_m * 1000:.0f} mm into the shelf "
-                f"({clearance.bodies}, segment {clearance.segment + 1} of "
-                f"{len(waypoints) - 1})",
-            )
+            if clearance.distance_m < min_distance_m:
+                raise ReachPlanError(
+                    REACH_INFEASIBLE,
+                    f"the {phase} path passes {-clearance.distance_m * 1000:.0f} mm into the "
+                    f"shelf ({clearance.bodies}, segment {clearance.segment + 1} of "
+                    f"{len(waypoints) - 1})",
+                )
 
 
 def _no_grasp_detail(candidates: list[GraspCandidate]) -> str:

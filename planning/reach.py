@@ -155,14 +155,9 @@ class PlanningModel:
         if not self.tote_geometries:
             yield
             return
-        arm_geometries = [
-            geometry
-            for index in self.plant.GetBodyIndices(self.humanoid)
-            if self.plant.get_body(index).name().startswith(f"{arm}_")
-            for geometry in self.plant.GetCollisionGeometriesForBody(self.plant.get_body(index))
-        ]
         declaration = CollisionFilterDeclaration().AllowBetween(
-            GeometrySet(list(self.tote_geometries)), GeometrySet(arm_geometries)
+            GeometrySet(list(self.tote_geometries)),
+            GeometrySet(humanoid_geometries(self.plant, self.humanoid, f"{arm}_")),
         )
         manager = self._filter_manager()
         transient = manager.ApplyTransient(declaration)
@@ -214,15 +209,23 @@ def build_planning_model(
         tote_geometries=tuple(tote),
     )
     if tote:
-        robot = [
-            geometry
-            for index in plant.GetBodyIndices(humanoid)
-            for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))
-        ]
-        model._filter_manager().Apply(
-            CollisionFilterDeclaration().ExcludeBetween(GeometrySet(tote), GeometrySet(robot))
-        )
+        model._filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
+            GeometrySet(tote), GeometrySet(humanoid_geometries(plant, humanoid))
+        ))
     return model
+
+
+def humanoid_geometries(
+    plant: MultibodyPlant, humanoid: ModelInstanceIndex, body_prefix: str = ""
+) -> list:
+    """The collision geometries of the humanoid's bodies whose names start with
+    ``body_prefix`` (all of them by default; ``"left_"``: the left arm and hand)."""
+    return [
+        geometry
+        for index in plant.GetBodyIndices(humanoid)
+        if plant.get_body(index).name().startswith(body_prefix)
+        for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))
+    ]
 
 
 @dataclasses.dataclass
