@@ -185,20 +185,16 @@ def width_axis_W(grid: MapGrid) -> np.ndarray:
     return np.asarray(grid.X_WBox, dtype=np.float64)[:3, 1]
 
 
-def shifted_pose(X_WTool: RigidTransform, grid: MapGrid, shift_m: float) -> RigidTransform:
-    """``X_WTool`` moved ``shift_m`` along the grid box's y axis (the bin's width)."""
-    return RigidTransform(X_WTool.rotation(), X_WTool.translation() + shift_m * width_axis_W(grid))
-
-
-def shifted_grasp(grasp: GraspDecision, grid: MapGrid, shift_m: float) -> GraspDecision:
-    """The grasp moved ``shift_m`` along the bin's width: where the item is set down (a reach
-    planned to it is the set-down's way in and out)."""
-    offset_W = shift_m * width_axis_W(grid)
+def offset_grasp(grasp: GraspDecision, offset_W: np.ndarray) -> GraspDecision:
+    """The grasp moved by ``offset_W`` (3,), its orientation kept."""
+    offset_W = np.asarray(offset_W, dtype=float)
     moved = {
         name: getattr(grasp, name) + offset_W
         for name in ("p_WToolAbove", "p_WToolPregrasp", "p_WToolEntry")
         if getattr(grasp, name) is not None
     }
+    X_WTool = grasp.X_WToolGrasp
     return dataclasses.replace(
-        grasp, X_WToolGrasp=shifted_pose(grasp.X_WToolGrasp, grid, shift_m), **moved
+        grasp, X_WToolGrasp=RigidTransform(X_WTool.rotation(), X_WTool.translation() + offset_W),
+        **moved,
     )

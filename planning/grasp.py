@@ -33,7 +33,7 @@ from shelfpick.models.humanoid import (
     PALM_SIZE_M,
     TOOL_OFFSET_M,
 )
-from shelfpick.models.shelf import ROWS, bin_inner_box_W
+from shelfpick.models.shelf import FASCIA_DROP_M, ROWS, bin_inner_box_W
 
 # Hand geometry (models/humanoid.py) about the tool frame: the palm box spans PALM_NEAR_M to
 # PALM_FAR_M behind the tool (0.04 to 0.08 m); a pad is a finger long, centered on the tool.
@@ -144,6 +144,8 @@ class GraspDecision:
         p_WToolEntry: Where the tool is once through the bin's opening, when the way in bends
             there (the open hand enters where the opening is wide enough, then moves to
             ``p_WToolAbove``); None: straight from the pre-grasp.
+        way_in_voxels: Other items' voxels the open hand meets on its way in from the
+            pre-grasp to ``p_WToolAbove`` (the map's evidence; 0 when the way is clear).
     """
 
     arm: str
@@ -158,6 +160,7 @@ class GraspDecision:
     pitch_rad: float
     tool_above_item_bottom_m: float
     p_WToolEntry: np.ndarray | None = None
+    way_in_voxels: int = 0
 
 
 class GraspDecisionError(ValueError):
@@ -326,16 +329,29 @@ def lift_height_m(
     hand_bottom_below_tool_m = hand_drop_below_tool_m(pitch_rad)
     lift_for_item = lip_z_Bin + config.lip_clearance_m - item.bottom_z_Bin
     lift_for_hand = lip_z_Bin + config.lip_clearance_m - (tool_z_Bin - hand_bottom_below_tool_m)
-    ceiling_room = (
-        ceiling_z_Bin
-        - 0.03
-        - max(
-            tool_z_Bin + WRIST_TO_TOOL_M * np.sin(pitch_rad) + FOREARM_RADIUS_M,
-            item.top_z_Bin,
-        )
-    )
     lift_m = float(max(lift_for_item, lift_for_hand, 0.02))
-    return float(min(lift_m, max(ceiling_room, 0.0)))
+    return float(min(lift_m, ceiling_room_m(item, tool_z_Bin, pitch_rad, ceiling_z_Bin)))
+
+
+def front_max_lift_m(
+    tool_Bin: np.ndarray, approach_Bin: np.ndarray, pitch_rad: float, half_m: np.ndarray,
+    clearance_m: float = 0.01,
+) -> float:
+    """The highest a front pinch's tool may enter the bin at, above its grasp height: where the
+    forearm, in line behind the pitched hand, passes under the fascia at the bin's opening."""
+    across_to_opening_m = max(0.0, half_m[0] - tool_Bin[0]) / max(abs(approach_Bin[0]), 0.5)
+    forearm_top_z = tool_Bin[2] + across_to_opening_m * np.tan(pitch_rad) + FOREARM_RADIUS_M
+    return float(half_m[2] - FASCIA_DROP_M - clearance_m - forearm_top_z)
+
+
+def ceiling_room_m(
+    item: ItemExtent, tool_z_Bin: float, pitch_rad: float, ceiling_z_Bin: float
+) -> float:
+    """How far a front pinch's tool may rise from the grasp before the forearm behind the wrist
+    (or the item's top) comes within 3 cm of the bin's ceiling (at least 0)."""
+    highest = max(tool_z_Bin + WRIST_TO_TOOL_M * np.sin(pitch_rad) + FOREARM_RADIUS_M,
+                  item.top_z_Bin)
+    return float(max(ceiling_z_Bin - 0.03 - highest, 0.0))
 
 
 def _grasp_axes_W(X_WShelf: RigidTransform, closing_axis: str):

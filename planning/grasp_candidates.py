@@ -40,7 +40,9 @@ from shelfpick.planning.grasp import (
     GraspDecision,
     ItemExtent,
     bin_lip_height_W,
+    ceiling_room_m,
     choose_arm,
+    front_max_lift_m,
     lift_height_m,
     tool_depth_x_Bin,
     tool_height_and_pitch,
@@ -51,7 +53,7 @@ from shelfpick.planning.grasp_layout import (
     BinFrame,
     GraspCandidatesConfig,
     TargetBox,
-    blocked_voxels,
+    clear_way_in,
     entry_points,
     extent_along,
     finger_margins,
@@ -73,7 +75,8 @@ class GraspCandidate:
         score: Higher is better; refused candidates keep the score they would have had.
         decision: The grasp (None when refused before one could be laid out).
         refused: Why the candidate is refused before IK ("" when it is not).
-        blocked_voxels: Other items' voxels inside the fingers' swept boxes.
+        blocked_voxels: Other items' voxels in the open hand's way at the grasp (its fingers and
+            palm there and on the way down to it; the way in is ``decision.way_in_voxels``).
         outcome: What happened when it was tried (filled by the planner and the controller).
         from_model: Laid out on the fitted model (False: the segment's fallback grasp).
     """
@@ -103,6 +106,8 @@ class GraspCandidate:
             record["p_WToolGrasp"] = np.round(self.decision.X_WToolGrasp.translation(), 4).tolist()
             record["finger_open_m"] = round(float(self.decision.finger_open_m), 4)
             record["item_width_m"] = round(float(self.decision.item_width_m), 4)
+            record["lift_m"] = round(float(self.decision.lift_m), 4)
+            record["way_in_voxels"] = int(self.decision.way_in_voxels)
         return record
 
 
@@ -182,29 +187,34 @@ def _front_candidate(
     opening, shift = placement
     p_grasp = p_line + shift * closing_Bin
     lift = lift_height_m(item, tool_z, pitch, frame.lip_z_Bin, half[2], grasp_config)
-    p_above = p_grasp + lift * up
-    # In straight through the opening (where it is wide enough for the open hand); only the last
-    # finger length goes along the yawed axis.
-    p_stage = p_above - FINGER_LENGTH_M * approach_Bin
     hand_half_y = (max(PALM_SIZE_M[1] / 2, opening + FINGER_PAD_THICKNESS_M) * abs(closing_Bin[1])
                    + FINGER_LENGTH_M / 2 * abs(approach_Bin[1]))
-    entry = entry_points(frame, p_stage, hand_half_y, FINGER_LENGTH_M / 2, config,
-                          pregrasp_standoff_m)
+
+    def entry_for(p_above):
+        # In straight through the opening (where it is wide enough for the open hand); only the
+        # last finger length goes along the yawed axis.
+        p_stage = p_above - FINGER_LENGTH_M * approach_Bin
+        return entry_points(frame, p_stage, hand_half_y, FINGER_LENGTH_M / 2, config,
+                            pregrasp_standoff_m)
+
+    R_WBin = frame.X_WBin.rotation()
+    R_WTool = tool_rotation_W(R_WBin @ approach_Bin, R_WBin @ closing_Bin, R_WBin @ up, pitch)
+    max_lift = min(ceiling_room_m(item, tool_z, pitch, half[2]),
+                   front_max_lift_m(p_grasp, approach_Bin, pitch, half))
+    lift, p_above, entry, blocked, way_in = clear_way_in(
+        obstacles_Bin, p_grasp, lift, max(lift, max_lift), (R_WBin.inverse() @ R_WTool).matrix(),
+        opening, entry_for, config.max_blocked_voxels,
+    )
     if isinstance(entry, str):
         return None, entry, 0, yaw_deg
     p_pregrasp, p_entry = entry
-    R_WBin = frame.X_WBin.rotation()
-    R_WTool = tool_rotation_W(R_WBin @ approach_Bin, R_WBin @ closing_Bin, R_WBin @ up, pitch)
-    blocked = blocked_voxels(
-        obstacles_Bin, p_grasp, (R_WBin.inverse() @ R_WTool).matrix(), opening, lift
-    )
     decision = GraspDecision(
         arm="", X_WToolGrasp=RigidTransform(R_WTool, frame.X_WBin @ p_grasp),
         p_WToolAbove=frame.X_WBin @ p_above, p_WToolPregrasp=frame.X_WBin @ p_pregrasp,
         finger_open_m=opening, finger_closed_m=max(0.0, width / 2 - grasp_config.squeeze_m),
         item_width_m=width, item_height_m=item.height_m, lift_m=lift, pitch_rad=pitch,
         tool_above_item_bottom_m=float(tool_z - item.bottom_z_Bin),
-        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry,
+        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry, way_in_voxels=way_in,
     )
     return decision, "", blocked, yaw_deg
 
@@ -312,8 +322,10 @@ def grasp_candidates(
         score -= config.blocked_voxel_penalty * blocked
         if decision is not None:
             score -= config.width_penalty_per_m * decision.item_width_m
+            if decision.way_in_voxels > config.max_blocked_voxels:
+                score -= config.blocked_way_in_penalty
         if not refused and blocked > config.max_blocked_voxels:
-            refused = f"{blocked} voxels of another item inside the fingers"
+            refused = f"{blocked} voxels of another item in the open hand's way at the grasp"
         if not refused and decision is not None:
             refused = _too_little_contact(box, decision, config)
         for arm, arm_penalty in ((near_arm, 0.0), (far_arm, config.other_arm_penalty)):

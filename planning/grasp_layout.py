@@ -10,7 +10,12 @@ import dataclasses
 import numpy as np
 from pydrake.math import RigidTransform
 
-from shelfpick.models.humanoid import FINGER_LENGTH_M, FINGER_PAD_THICKNESS_M, FINGER_PAD_WIDTH_M
+from shelfpick.models.humanoid import (
+    FINGER_LENGTH_M,
+    FINGER_PAD_THICKNESS_M,
+    FINGER_PAD_WIDTH_M,
+    PALM_SIZE_M,
+)
 from shelfpick.planning.finger_room import FingerMargins
 from shelfpick.planning.grasp import GraspConfig
 
@@ -59,10 +64,15 @@ class GraspCandidatesConfig:
         other_arm_penalty: Score lost by the arm on the item's far side.
         low_pitch_penalty: Score lost by a front pinch pitched only as the forearm needs (see
             ``_front_candidate``): tried after the usual pitch.
-        blocked_voxel_penalty: Score lost per voxel of another item inside the fingers.
-        max_blocked_voxels: More voxels than this inside the fingers refuse the candidate (a
-            few are the FCN's stray labels on the target's own border; a neighbour's side
-            between the fingers is dozens).
+        blocked_voxel_penalty: Score lost per voxel of another item in the open hand's way at
+            the grasp (its fingers and palm, there and on the way down to it:
+            :func:`blocked_voxels`).
+        max_blocked_voxels: More such voxels than this refuse the candidate (a few are the
+            FCN's stray labels on the target's own border; a neighbour's side between the
+            fingers is dozens).
+        blocked_way_in_penalty: Score lost by a candidate whose hand, even entering as high as
+            it may, meets more than ``max_blocked_voxels`` on its way in (it pushes a
+            neighbour in front; still tried when nothing better is left).
         top_fingertip_floor_clearance_m: A top pinch's fingertips stay this far above the floor.
         ceiling_clearance_m: Room kept between the forearm and the bin's ceiling.
         min_pad_contact_m: Where a pad meets the item's side must be at least this wide in
@@ -85,6 +95,7 @@ class GraspCandidatesConfig:
     low_pitch_penalty: float = 0.05
     blocked_voxel_penalty: float = 0.05
     max_blocked_voxels: int = 10
+    blocked_way_in_penalty: float = 0.5
     top_fingertip_floor_clearance_m: float = 0.008
     ceiling_clearance_m: float = 0.0
     min_pad_contact_m: float = 0.005
@@ -156,24 +167,98 @@ def extent_along(corners: np.ndarray, direction: np.ndarray) -> float:
 
 
 def blocked_voxels(
-    obstacles_Bin: np.ndarray, p_Tool_Bin: np.ndarray, R_BinTool: np.ndarray,
-    opening_m: float, sweep_up_m: float, step_m: float = 0.005,
+    obstacles_Bin: np.ndarray, path_Bin: np.ndarray, R_BinTool: np.ndarray, opening_m: float,
+    step_m: float = 0.005,
 ) -> int:
-    """Other items' voxels inside either finger's box at the grasp, or in its way down from
-    ``sweep_up_m`` above it (the fingers descend from above the grasp onto it)."""
+    """Other items' voxels the open hand would meet: inside either finger's box or the palm's,
+    at the grasp or anywhere on its way in.
+
+    The way in is ``path_Bin``'s polyline of the tool's positions (say the grasp, the point
+    above it, the entry, the pre-grasp), sampled every ``step_m``; the hand keeps its
+    orientation on it. A neighbour in front of the target, one
+    beside it where the palm comes down, or one over a finger's place all count.
+
+    Args:
+        obstacles_Bin: (N, 3) the other items' voxel centers.
+        path_Bin: (K, 3) the tool's positions along the way.
+        R_BinTool: The tool's orientation (+z along the fingers, +y closing).
+        opening_m: Each finger's distance from the tool's axis.
+        step_m: The sampling step along the way in.
+    """
+    obstacles_Bin = np.asarray(obstacles_Bin, dtype=float).reshape(-1, 3)
+    path_Bin = np.asarray(path_Bin, dtype=float).reshape(-1, 3)
     if len(obstacles_Bin) == 0:
         return 0
-    up_Tool = R_BinTool.T @ np.array([0.0, 0.0, 1.0])
-    blocked = np.zeros(len(obstacles_Bin), dtype=bool)
-    for rise in np.arange(0.0, sweep_up_m + step_m / 2, step_m):
-        local = (obstacles_Bin - p_Tool_Bin) @ R_BinTool - rise * up_Tool  # the pads raised
-        along_y = np.abs(local[:, 1])
-        blocked |= (
-            (along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
-            & (np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2)
-            & (np.abs(local[:, 2]) <= FINGER_LENGTH_M / 2)
-        )
+    samples = [path_Bin[:1]]
+    for start, end in zip(path_Bin[:-1], path_Bin[1:], strict=True):
+        count = max(1, int(np.ceil(np.linalg.norm(end - start) / step_m)))
+        samples.append(start + np.linspace(0.0, 1.0, count + 1)[1:, None] * (end - start))
+    samples = np.concatenate(samples)
+    # Only voxels within the hand's reach of the way in can be met.
+    reach = opening_m + FINGER_PAD_THICKNESS_M + FINGER_LENGTH_M + PALM_SIZE_M[2] + PALM_SIZE_M[1]
+    near = np.all((obstacles_Bin >= samples.min(axis=0) - reach)
+                  & (obstacles_Bin <= samples.max(axis=0) + reach), axis=1)
+    points = obstacles_Bin[near]
+    blocked = np.zeros(len(points), dtype=bool)
+    for p_Tool in samples:
+        local = (points - p_Tool) @ R_BinTool
+        along_y, along_z = np.abs(local[:, 1]), local[:, 2]
+        fingers = ((along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
+                   & (np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2)
+                   & (np.abs(along_z) <= FINGER_LENGTH_M / 2))
+        palm = ((np.abs(local[:, 0]) <= PALM_SIZE_M[0] / 2) & (along_y <= PALM_SIZE_M[1] / 2)
+                & (along_z < -FINGER_LENGTH_M / 2)
+                & (along_z >= -FINGER_LENGTH_M / 2 - PALM_SIZE_M[2]))
+        blocked |= fingers | palm
     return int(np.count_nonzero(blocked))
+
+
+def clear_way_in(
+    obstacles_Bin: np.ndarray, p_grasp: np.ndarray, lift_m: float, max_lift_m: float,
+    R_BinTool: np.ndarray, opening_m: float, entry_for, max_blocked: int, step_m: float = 0.01,
+):
+    """The lowest way in over the neighbours: the lift (from ``lift_m`` up to ``max_lift_m``, in
+    ``step_m`` steps) whose way in meets at most ``max_blocked`` other items' voxels, else the
+    one that meets the fewest.
+
+    Entering at the lift's height, the open hand passes over whatever stands between the bin's
+    opening and the target; too low, it sweeps a neighbour along or comes down on it. The way in
+    is the hand's path from the pre-grasp to the point above the grasp; what the hand meets at
+    the grasp and on its way down to it is counted apart (the candidate's blocked voxels).
+
+    Args:
+        obstacles_Bin: (N, 3) the other items' voxel centers.
+        p_grasp: The tool's grasp position.
+        lift_m: The lift the grasp needs (over the lip, the item's top).
+        max_lift_m: The highest lift the hand may enter at.
+        R_BinTool: The tool's orientation.
+        opening_m: Each finger's distance from the tool's axis.
+        entry_for: ``p_above -> (p_pregrasp, p_entry or None)``, or a refusal string.
+        max_blocked: See above.
+        step_m: See above.
+
+    Returns:
+        (lift, p_above, entry or refusal, voxels met at the grasp and on the way down, voxels
+        met on the way in).
+    """
+    up = np.array([0.0, 0.0, 1.0])
+    best = None
+    for k in range(max(0, int(np.floor((max_lift_m - lift_m) / step_m + 1e-9))) + 1):
+        lift = lift_m + k * step_m
+        p_above = p_grasp + lift * up
+        entry = entry_for(p_above)
+        if isinstance(entry, str):
+            return best if best is not None else (lift, p_above, entry, 0, 0)
+        p_pregrasp, p_entry = entry
+        path_in = [p_above, *([] if p_entry is None else [p_entry]), p_pregrasp]
+        way_in = blocked_voxels(obstacles_Bin, np.array(path_in), R_BinTool, opening_m)
+        if best is None or way_in < best[4]:
+            down = blocked_voxels(obstacles_Bin, np.array([p_grasp, p_above]), R_BinTool,
+                                  opening_m)
+            best = (lift, p_above, entry, down, way_in)
+        if way_in <= max_blocked or len(obstacles_Bin) == 0:
+            break
+    return best
 
 
 def entry_points(
@@ -202,6 +287,7 @@ __all__ = [
     "TargetBox",
     "WRIST_RADIUS_M",
     "blocked_voxels",
+    "clear_way_in",
     "entry_points",
     "extent_along",
     "finger_margins",

@@ -15,6 +15,7 @@ from shelfpick.planning.grasp import GraspConfig
 from shelfpick.planning.grasp_candidates import GraspCandidatesConfig
 from shelfpick.planning.look_around import LocalizationViewsConfig
 from shelfpick.planning.reach import ReachConfig
+from shelfpick.planning.unstack import UnstackConfig
 
 
 @dataclasses.dataclass
@@ -78,6 +79,8 @@ class PickingControllerConfig:
             (``planning.place_check.place_verdict``).
         place_check_max_other_fraction: ...unless more than this fraction of its pixels carry
             one other item's label.
+        unstack: Before the target is planned, an item lying on it is moved aside within the
+            bin (it would ride along and fall off the shelf), then the robot looks again.
         grasp: Grasp decision numbers.
         grasp_candidates: The grasp candidates' numbers.
         reach: Reach IK numbers.
@@ -112,6 +115,7 @@ class PickingControllerConfig:
     place_check_min_pixels: int = 40
     place_check_grip_vouches: bool = True
     place_check_max_other_fraction: float = 0.5
+    unstack: UnstackConfig = dataclasses.field(default_factory=UnstackConfig)
     grasp: GraspConfig = dataclasses.field(default_factory=GraspConfig)
     grasp_candidates: GraspCandidatesConfig = dataclasses.field(
         default_factory=GraspCandidatesConfig
@@ -150,6 +154,7 @@ class PickingControllerConfig:
         if self.speed_fraction > 1:
             raise ValueError(f"{prefix}.speed_fraction must be <= 1, got {self.speed_fraction!r}")
         self.localization_views.validate(f"{prefix}.localization_views")
+        self.unstack.validate(f"{prefix}.unstack")
         self.grasp.validate(f"{prefix}.grasp")
         self.grasp_candidates.validate(f"{prefix}.grasp_candidates")
         self.reach.validate(f"{prefix}.reach")

@@ -34,7 +34,7 @@ from shelfpick.planning.grasp_layout import (
     BinFrame,
     GraspCandidatesConfig,
     TargetBox,
-    blocked_voxels,
+    clear_way_in,
     entry_points,
     extent_along,
     finger_margins,
@@ -121,30 +121,29 @@ def top_candidate(
         return None, placement, 0
     opening, shift = placement
     p_grasp = np.array([center[0], center[1], tool_z]) + shift * closing_Bin
-    p_above = p_grasp + lift * _UP
     # The open hand's half extents in the opening; the wrist's lean counted on both sides.
     hand_across_m = hand_half_m + WRIST_TO_TOOL_M * sin_t
-    hand_half_y = ((opening + FINGER_PAD_THICKNESS_M) * abs(closing_Bin[1])
-                   + hand_across_m * abs(lean_Bin[1]))
-    hand_half_x = ((opening + FINGER_PAD_THICKNESS_M) * abs(closing_Bin[0])
-                   + hand_across_m * abs(lean_Bin[0]))
-    entry = entry_points(frame, p_above, hand_half_y, hand_half_x, config, pregrasp_standoff_m)
+    hand_half_x, hand_half_y = ((opening + FINGER_PAD_THICKNESS_M) * np.abs(closing_Bin[:2])
+                                + hand_across_m * np.abs(lean_Bin[:2]))
+    R_WBin = frame.X_WBin.rotation()
+    R_WTool = tool_rotation_W(R_WBin @ (-cos_t * _UP - sin_t * lean_Bin), R_WBin @ closing_Bin,
+                              R_WBin @ _UP, 0.0)
+    lift, p_above, entry, blocked, way_in = clear_way_in(
+        obstacles_Bin, p_grasp, lift, lift + half[2] + 1e-4 - hand_top,
+        (R_WBin.inverse() @ R_WTool).matrix(), opening,
+        lambda p: entry_points(frame, p, hand_half_y, hand_half_x, config, pregrasp_standoff_m),
+        config.max_blocked_voxels,
+    )
     if isinstance(entry, str):
         return None, entry, 0
     p_pregrasp, p_entry = entry
-    R_WBin = frame.X_WBin.rotation()
-    approach_Bin = -cos_t * _UP - sin_t * lean_Bin
-    R_WTool = tool_rotation_W(R_WBin @ approach_Bin, R_WBin @ closing_Bin, R_WBin @ _UP, 0.0)
-    blocked = blocked_voxels(
-        obstacles_Bin, p_grasp, (R_WBin.inverse() @ R_WTool).matrix(), opening, lift
-    )
     decision = GraspDecision(
         arm="", X_WToolGrasp=RigidTransform(R_WTool, frame.X_WBin @ p_grasp),
         p_WToolAbove=frame.X_WBin @ p_above, p_WToolPregrasp=frame.X_WBin @ p_pregrasp,
         finger_open_m=opening, finger_closed_m=max(0.0, width / 2 - grasp_config.squeeze_m),
         item_width_m=width, item_height_m=top - bottom, lift_m=lift, pitch_rad=0.0,
         tool_above_item_bottom_m=float(tool_z - bottom),
-        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry,
+        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry, way_in_voxels=way_in,
     )
     return decision, "", blocked
 

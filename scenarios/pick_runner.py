@@ -272,8 +272,9 @@ def _write_files(writer: OutputWriter, scenario: Scenario, systems: PickSystems,
 
 
 def look_around_record(mode: str, memory) -> dict:
-    """The look-around's mode, views, sim time (entering LOOK_AROUND to PLAN_REACH), and, when
-    active, why it stopped, each declutter move and each decision."""
+    """The look-around's mode, views, sim time (entering LOOK_AROUND to PLAN_REACH), each
+    declutter move (an occluder moved, or an item moved off the target) and, when active, why it
+    stopped and each decision."""
     starts = {}
     for t, entry in memory.log:
         starts.setdefault(entry, t)
@@ -283,9 +284,9 @@ def look_around_record(mode: str, memory) -> dict:
         "views": len(memory.views) if begin is not None else 0,
         "time_s": None if begin is None or end is None else round(end - begin, 3),
     }
+    record["declutter_moves"] = memory.declutter_moves
     if mode == "active":
         record["stop_reason"] = memory.look_stop_reason
-        record["declutter_moves"] = memory.declutter_moves
         record["decisions"] = memory.look_decisions
     return record
 

@@ -8,10 +8,16 @@ inside the bin, carried sideways to free floor the map shows
 (:func:`shelfpick.planning.declutter.set_down_shift`), lowered and released; the hand backs out
 the way a reach planned for the set-down pose would go in, the arm returns to the standing
 posture, and the look-around starts again. It never goes to the tote. Each move is recorded in
-``PickMemory.declutter_moves`` (the item's label, the shift, the finger gap on it, and how it
-ended: ``moved``, or ``empty_grip`` when the fingers closed on nothing); a move that cannot be
-planned is recorded with why, and the pick goes on to plan the target (which then fails
+``PickMemory.declutter_moves`` (why it moved, the item's label, the shift, the finger gap on it,
+and how it ended: ``moved``, or ``empty_grip`` when the fingers closed on nothing); a move that
+cannot be planned is recorded with why, and the pick goes on to plan the target (which then fails
 ``target_not_found``).
+
+The same move unstacks: before the target is planned, an item lying on it
+(:func:`shelfpick.planning.unstack.find_resting_item`) would ride along and fall off the shelf,
+so it is set down first on free floor anywhere in the bin
+(:func:`shelfpick.planning.unstack.set_down_offset_Box`), within ``unstack.max_moves``; then the
+robot looks around again (the fixed views, or the active look-around) and plans the target.
 """
 
 import numpy as np
@@ -22,8 +28,8 @@ from shelfpick.models.humanoid import SQUAT_JOINT
 from shelfpick.perception.label_map import NO_LABEL
 from shelfpick.planning.declutter import (
     find_occluder,
+    offset_grasp,
     set_down_shift,
-    shifted_grasp,
     width_axis_W,
 )
 from shelfpick.planning.grip import finger_gap_m
@@ -38,11 +44,14 @@ from shelfpick.planning.pick_plan import (
 from shelfpick.planning.reach import ReachPlanError, build_planning_model
 from shelfpick.planning.reach_plan import plan_reach
 from shelfpick.planning.trajectories import GripperRamp
+from shelfpick.planning.unstack import RestingItem, find_resting_item, set_down_offset_Box
 from shelfpick.stage_timer import stage
 from shelfpick.systems.active_look import map_grid_of
 from shelfpick.systems.pick_memory import DeclutterPhase, PickMemory, PickMode
 
 _MAX_TAKE_PLANS = 4
+OCCLUDER = "occluder"
+RESTING_ON_TARGET = "resting_on_target"
 
 
 class DeclutterHandlers:
@@ -50,16 +59,41 @@ class DeclutterHandlers:
 
     def _declutter_wanted(self, memory: PickMemory, hidden: bool) -> bool:
         """The target not found (or only a sliver) and a move left."""
-        return hidden and len(memory.declutter_moves) < self._look_around.active.max_declutter_moves
+        moves = sum(move["why"] == OCCLUDER for move in memory.declutter_moves)
+        return hidden and moves < self._look_around.active.max_declutter_moves
 
-    def _start_declutter(self, context: Context, memory: PickMemory, t: float, label_map) -> bool:
-        """Plans the move; True when it started (DECLUTTER), False when it cannot be planned
-        (recorded)."""
-        move = {"t": t}
+    def _start_unstack(self, context: Context, memory: PickMemory, t: float) -> bool:
+        """Before the target is planned: moves an item lying on it, within ``unstack.max_moves``;
+        True when the move started."""
+        unstack = self._config.unstack
+        moves = sum(move["why"] == RESTING_ON_TARGET for move in memory.declutter_moves)
+        label_map = self._map_port.Eval(context) if self._map_port.HasValue(context) else None
+        if moves >= unstack.max_moves or label_map is None:
+            return False
+        target_box, _ = self._target_box(context)
+        with stage("ik_planning"):
+            resting = find_resting_item(
+                map_grid_of(label_map, self._target_label), label_map.label_flat(),
+                self._target_label, target_box, ignore_labels=(BACKGROUND_LABEL,), config=unstack,
+            )
+        if resting is None:
+            return False
+        if memory.q_standing is None:
+            # The fixed look-around ends at its last view: the move starts and ends there.
+            memory.q_standing = np.array(self._commanded_q(memory, t)[0])
+        return self._start_declutter(context, memory, t, label_map, resting)
+
+    def _start_declutter(
+        self, context: Context, memory: PickMemory, t: float, label_map,
+        resting: RestingItem | None = None,
+    ) -> bool:
+        """Plans the move of the occluder (or of ``resting``, the item on the target); True when
+        it started (DECLUTTER), False when it cannot be planned (recorded)."""
+        move = {"t": t, "why": OCCLUDER if resting is None else RESTING_ON_TARGET}
         memory.declutter_moves = [*memory.declutter_moves, move]
         try:
             with stage("ik_planning"):
-                plans, q_plan = self._plan_declutter(memory, label_map, move, t)
+                plans, q_plan = self._plan_declutter(memory, label_map, move, t, resting)
         except (ReachPlanError, ValueError) as error:
             move["outcome"] = "not_planned"
             move["detail"] = getattr(error, "detail", str(error))
@@ -71,20 +105,23 @@ class DeclutterHandlers:
         memory.gripper = GripperRamp.hold(plans[0].grasp.finger_open_m)
         self._set_mode(memory, t, PickMode.DECLUTTER)
         memory.declutter_phase = DeclutterPhase.APPROACH
-        memory.log.append((t, f"declutter: move label {move['label']} by {move['shift_m']} m"))
+        memory.log.append((t, f"declutter ({move['why']}): move label {move['label']} by "
+                              f"{move['offset_W_m']} m"))
         memory.trajectory = self._trajectory(
             t, [q_view, *approach_waypoints(plans[0], q_plan, self._base_indices)]
         )
         return True
 
-    def _plan_declutter(self, memory: PickMemory, label_map, move: dict, t: float):
-        active = self._look_around.active
+    def _plan_declutter(self, memory: PickMemory, label_map, move: dict, t: float,
+                        resting: RestingItem | None):
         grid = map_grid_of(label_map, self._target_label)
         labels = label_map.label_flat()
-        p_WCamera = np.mean([X_WC.translation() for X_WC in memory.look_camera_poses], axis=0)
-        occluder = find_occluder(
-            grid, labels, p_WCamera, ignore_labels=(BACKGROUND_LABEL, self._target_label)
-        )
+        occluder = resting
+        if occluder is None:
+            p_WCamera = np.mean([X_WC.translation() for X_WC in memory.look_camera_poses], axis=0)
+            occluder = find_occluder(
+                grid, labels, p_WCamera, ignore_labels=(BACKGROUND_LABEL, self._target_label)
+            )
         if occluder is None:
             raise ValueError("no item stands in front of the unseen part of the bin")
         move.update(occluder.record())
@@ -114,30 +151,45 @@ class DeclutterHandlers:
                 break
             name = planned_candidate_name(take)
             tried.add(name)
-            # The open fingers stand beside the item along the closing axis (the tool's +y).
-            closing_W = take.grasp.X_WToolGrasp.rotation().matrix()[:, 1]
-            across = abs(float(closing_W @ width_axis_W(grid)))
-            finger_room_m = max(0.0, take.grasp.finger_open_m - 0.5 * take.grasp.item_width_m)
-            shift_m = set_down_shift(
-                grid, labels, occluder.label, active.set_down_clearance_m + across * finger_room_m,
-                passable_labels=(BACKGROUND_LABEL,),
-            )
-            if shift_m is None:
+            offset_W = self._set_down_offset_W(grid, labels, occluder.label, take, resting)
+            if offset_W is None:
                 failures.append(f"{name}: no free floor beside the item for the open hand")
                 continue
             try:
-                put = self._plan_set_down(model, take, grid, shift_m, q_plan)
+                put = self._plan_set_down(model, take, offset_W, q_plan)
             except ReachPlanError as error:
                 failures.append(f"{name}: {error.detail}")
                 continue
-            move["grasp"], move["shift_m"] = name, round(shift_m, 4)
+            move["grasp"], move["offset_W_m"] = name, np.round(offset_W, 4).tolist()
             return (take, put), q_plan
         raise ValueError("no grasp can set the item down: " + "; ".join(failures))
 
-    def _plan_set_down(self, model, take, grid, shift_m: float, q_plan: np.ndarray):
+    def _set_down_offset_W(self, grid, labels, label: int, take, resting) -> np.ndarray | None:
+        """Where the taken item goes, from where it is: an occluder sideways along the bin's
+        width (what it hid comes into the open), an item off the target anywhere on free floor;
+        None when there is no room."""
+        # The open fingers stand beside the item along the closing axis (the tool's +y).
+        closing_W = take.grasp.X_WToolGrasp.rotation().matrix()[:, 1]
+        finger_room_m = max(0.0, take.grasp.finger_open_m - 0.5 * take.grasp.item_width_m)
+        if resting is None:
+            across = abs(float(closing_W @ width_axis_W(grid)))
+            shift_m = set_down_shift(
+                grid, labels, label,
+                self._look_around.active.set_down_clearance_m + across * finger_room_m,
+                passable_labels=(BACKGROUND_LABEL,),
+            )
+            return None if shift_m is None else shift_m * width_axis_W(grid)
+        R_WBox = np.asarray(grid.X_WBox, dtype=float)[:3, :3]
+        closing_Box = R_WBox.T @ closing_W
+        room_Box = (abs(closing_Box[0]) * finger_room_m, abs(closing_Box[1]) * finger_room_m)
+        offset_Box = set_down_offset_Box(grid, labels, label, room_Box, self._config.unstack,
+                                         passable_labels=(BACKGROUND_LABEL,))
+        return None if offset_Box is None else R_WBox[:, :2] @ offset_Box
+
+    def _plan_set_down(self, model, take, offset_W: np.ndarray, q_plan: np.ndarray):
         """The reach that would grasp the item where it is to be set down (the set-down's way
         in and out)."""
-        set_down = shifted_grasp(take.grasp, grid, shift_m)
+        set_down = offset_grasp(take.grasp, offset_W)
         put = plan_reach(model, q_plan, set_down, set_down.p_WToolPregrasp, self._config.reach)
         check_plan_path(model, put, q_plan, self._base_indices)
         return put
@@ -175,5 +227,4 @@ class DeclutterHandlers:
             memory.log.append((t, "declutter move done: looking again"))
             memory.plan, memory.declutter_plans = None, None
             memory.gripper = GripperRamp.hold(take.grasp.finger_open_m)
-            self._set_mode(memory, t, PickMode.LOOK_AROUND)
-            self._start_active_look(context, memory, t)
+            self._enter_look_around(context, memory, t)

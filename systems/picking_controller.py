@@ -420,6 +420,8 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         if missing:
             self._fail(memory, t, TARGET_NOT_FOUND, missing)
             return
+        if self._start_unstack(context, memory, t):
+            return
         # From where the look-around left the robot (its last view); the head stays put. The
         # active look-around ends wherever its last view was: the plan starts back at the
         # standing point, standing tall, where the fixed views end, and the approach goes there

@@ -4,6 +4,7 @@ target until the item in front of it is moved aside within the bin (a declutter 
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from shelfpick.models.catalog import item_by_name
@@ -28,7 +29,8 @@ def test_a_hidden_target_is_picked_after_a_declutter_move(tmp_path):
     (move,) = look["declutter_moves"]
     assert move["outcome"] == "moved"
     assert move["label"] == item_by_name("kleenex_tissue_box").label
-    assert abs(move["shift_m"]) >= 0.08
+    assert move["why"] == "occluder"
+    assert np.linalg.norm(move["offset_W_m"]) >= 0.08
     assert move["finger_gap_m"] > 0.09  # the fingers closed on the 0.115 m box
     # The tissue box stayed in its bin (a move, never into the tote) and the target was picked.
     assert result["outcome"]["items_left_shelf"] == [], result["outcome"]

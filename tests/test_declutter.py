@@ -3,15 +3,17 @@ the bin, and where it can be set down."""
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw
 
 from shelfpick.planning.declutter import (
     NO_LABEL,
     find_occluder,
     item_mask,
+    offset_grasp,
     set_down_shift,
-    shifted_pose,
+    width_axis_W,
 )
+from shelfpick.planning.grasp import GraspDecision
 from shelfpick.planning.view_information import MapGrid
 
 VOXEL_M = 0.01
@@ -82,7 +84,19 @@ def test_an_item_or_unobserved_space_beside_it_blocks_the_set_down():
         set_down_shift(grid, labels.reshape(-1), 5)
 
 
-def test_the_shifted_pose_moves_along_the_bins_width():
+def test_the_set_down_grasp_moves_every_point_of_the_way_in_and_keeps_its_orientation():
     grid, _ = _scene()
-    X = shifted_pose(RigidTransform([0.1, 0.2, 0.3]), grid, 0.05)
-    np.testing.assert_allclose(X.translation(), [0.1, 0.25, 0.3])
+    grasp = GraspDecision(
+        arm="left", X_WToolGrasp=RigidTransform(RollPitchYaw(0.1, 0.2, 0.3), [0.1, 0.2, 0.3]),
+        p_WToolAbove=np.array([0.1, 0.2, 0.35]), p_WToolPregrasp=np.array([0.5, 0.2, 0.35]),
+        finger_open_m=0.08, finger_closed_m=0.02, item_width_m=0.1, item_height_m=0.1,
+        lift_m=0.05, pitch_rad=0.0, tool_above_item_bottom_m=0.05,
+    )
+    offset_W = 0.05 * width_axis_W(grid)
+    moved = offset_grasp(grasp, offset_W)
+    np.testing.assert_allclose(moved.X_WToolGrasp.translation(), [0.1, 0.25, 0.3])
+    np.testing.assert_allclose(moved.p_WToolAbove, [0.1, 0.25, 0.35])
+    np.testing.assert_allclose(moved.p_WToolPregrasp, [0.5, 0.25, 0.35])
+    assert moved.p_WToolEntry is None
+    np.testing.assert_array_equal(moved.X_WToolGrasp.rotation().matrix(),
+                                  grasp.X_WToolGrasp.rotation().matrix())

@@ -90,7 +90,7 @@ def test_a_candidate_blocked_by_a_neighbour_loses():
     blocked = grasp_candidates(box, X_WShelf, BIN, X_WBase, obstacle_points_W=obstacles_W)
     same = [c for c in blocked if c.name == clear.name][0]
     assert same.blocked_voxels > GraspCandidatesConfig().max_blocked_voxels
-    assert "voxels of another item inside the fingers" in same.refused
+    assert "voxels of another item in the open hand's way at the grasp" in same.refused
     assert same.score < clear.score
     assert blocked[0].name != clear.name
 
@@ -173,3 +173,56 @@ def test_a_flat_item_is_not_pinched_from_above_by_the_fingertips():
     tall = item_on_floor((0.0, 0.0), (0.095, 0.215, 0.05), yaw_rad=np.pi / 2)
     assert any(c.kind == TOP and not c.refused for c in grasp_candidates(tall, X_WShelf, BIN,
                                                                          X_WBase))
+
+
+def _voxel_slab_Bin(x_range, y_range, z_range, step=0.005):
+    """5 mm voxel centers filling a box in the bin frame."""
+    axes = [np.arange(lo, hi + 1e-9, step) for lo, hi in (x_range, y_range, z_range)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+
+def test_a_front_pinch_enters_over_a_low_neighbour_in_front_of_the_target():
+    X_WBin, half = bin_frame()
+    box = item_on_floor((-0.10, 0.0), (0.12, 0.06, 0.05))
+    clear = grasp_candidates(box, X_WShelf, BIN, X_WBase)
+    assert clear[0].kind == FRONT and clear[0].decision.way_in_voxels == 0
+    # A neighbour 5 cm tall lying on the floor between the opening and the target (a few cm in
+    # front of where the palm stops), as wide as the open hand: the hand at the usual lift would
+    # sweep through its top.
+    floor = -half[2]
+    front_Bin = _voxel_slab_Bin((0.03, 0.10), (-0.08, 0.08), (floor + 0.005, floor + 0.05))
+    obstacles_W = X_WBin.multiply(front_Bin.T).T
+    over = grasp_candidates(box, X_WShelf, BIN, X_WBase, obstacle_points_W=obstacles_W)
+    config = GraspCandidatesConfig()
+    # Pitched down as usual, the forearm under the fascia lets the hand rise too little: its
+    # way in stays blocked, so it is tried only after the others (not refused).
+    pitched = [c for c in over if c.name == clear[0].name][0]
+    assert not pitched.refused and pitched.decision.way_in_voxels > config.max_blocked_voxels
+    assert pitched.score == pytest.approx(clear[0].score - config.blocked_way_in_penalty)
+    # Pitched less, the same pinch enters higher, over the neighbour.
+    best = over[0]
+    assert "low pitch" in best.name and not best.refused
+    assert best.decision.way_in_voxels <= config.max_blocked_voxels
+    low = [c for c in clear if c.name == best.name][0]
+    np.testing.assert_allclose(best.decision.X_WToolGrasp.translation(),
+                               low.decision.X_WToolGrasp.translation())
+    assert best.decision.lift_m > low.decision.lift_m
+    assert best.record()["way_in_voxels"] == best.decision.way_in_voxels
+
+
+def test_a_neighbour_where_the_palm_comes_down_blocks_the_grasp():
+    X_WBin, _ = bin_frame()
+    box = item_on_floor((-0.05, 0.0), (0.12, 0.06, 0.05))
+    clear = grasp_candidates(box, X_WShelf, BIN, X_WBase)[0]
+    assert clear.kind == FRONT
+    R_BinTool = (X_WBin.rotation().inverse() @ clear.decision.X_WToolGrasp.rotation()).matrix()
+    tool_Bin = X_WBin.inverse() @ clear.decision.X_WToolGrasp.translation()
+    # Voxels of something standing where the palm sits behind the fingers (2 cm behind their
+    # root), not between the fingers.
+    palm_Bin = tool_Bin + R_BinTool @ np.array([0.0, 0.0, -0.06])
+    block_Bin = palm_Bin + _voxel_slab_Bin((-0.01, 0.01), (-0.02, 0.02), (-0.01, 0.01))
+    blocked = grasp_candidates(box, X_WShelf, BIN, X_WBase,
+                               obstacle_points_W=X_WBin.multiply(block_Bin.T).T)
+    same = [c for c in blocked if c.name == clear.name][0]
+    assert same.blocked_voxels > GraspCandidatesConfig().max_blocked_voxels
+    assert "in the open hand's way at the grasp" in same.refused

@@ -484,3 +484,41 @@ def test_config_errors_name_the_nested_field_and_value():
     )
     with pytest.raises(ValueError, match=r"localization_views.head_pitch_offsets_deg must not"):
         bad_views.validate()
+
+
+def test_an_item_lying_on_the_target_is_moved_off_it_before_the_target_is_planned():
+    points, centroid = dumbbell_points()
+    box = bin_inner_box_W("bin_I", RigidTransform())
+    label_map = LabelOccupancyMap(box.X_ShelfBin, box.size_m, LabelMapConfig(voxel_size_m=0.01))
+    label_map.add_miss(np.arange(int(np.prod(label_map.grid.shape))))  # all seen, all free
+    on_top = 9
+    top_z = centroid[2] + 0.065 / 2
+    resting = box_points(centroid + [0.0, 0.03, 0.065 / 2 + 0.02], (0.06, 0.06, 0.04), num=13)
+    # The map's voxels, dense (each item one connected piece).
+    dense = box_points(centroid, (0.075, 0.155, 0.065), num=32)
+    for label, item_points in ((TARGET_LABEL, dense), (on_top, resting)):
+        voxels = np.unique(label_map.grid.points_to_voxels(item_points)[0])
+        delta = np.zeros((len(voxels), label_map.num_channels), np.float32)
+        delta[:, label_map.channel_of(label)] = 6.0
+        label_map.add_hit_log_odds(voxels, delta)
+    config = no_look_config()
+    config.unstack.max_moves = 1
+    alone = Alone(config, points, centroid, target_label=TARGET_LABEL)
+    alone.controller.GetInputPort("map").FixValue(alone.context, label_map)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.DECLUTTER, PickMode.APPROACH, PickMode.FAILED}, 5.0)
+    assert memory.mode == PickMode.DECLUTTER, memory.declutter_moves
+    (move,) = memory.declutter_moves
+    assert move["why"] == "resting_on_target" and move["label"] == on_top
+    take, put = memory.declutter_plans
+    # Set down on the floor off the dumbbell: moved clear of its footprint, at the same height.
+    offset_W = np.asarray(move["offset_W_m"])
+    assert offset_W[2] == pytest.approx(0.0, abs=1e-9)
+    p_put = put.grasp.X_WToolGrasp.translation()
+    assert abs(p_put[0] - centroid[0]) > 0.075 / 2 or abs(p_put[1] - centroid[1]) > 0.155 / 2
+    assert take.grasp.X_WToolGrasp.translation()[2] > top_z
+    # Once moved, the robot looks again (no look-around here: straight to the plan) and plans
+    # the target, without a second move.
+    memory = alone.advance_until({PickMode.APPROACH, PickMode.FAILED}, 60.0)
+    assert len(memory.declutter_moves) == 1 and memory.declutter_moves[0]["outcome"] in (
+        "moved", "empty_grip")
