@@ -144,8 +144,9 @@ class GraspDecision:
         p_WToolEntry: Where the tool is once through the bin's opening, when the way in bends
             there (the open hand enters where the opening is wide enough, then moves to
             ``p_WToolAbove``); None: straight from the pre-grasp.
-        way_in_voxels: Other items' voxels the open hand meets on its way in from the
-            pre-grasp to ``p_WToolAbove`` (the map's evidence; 0 when the way is clear).
+        way_voxels: Other items' voxels the open hand meets on its way in from the pre-grasp
+            to ``p_WToolAbove``, and the held item on its way out (the map's evidence; 0 when
+            the way is clear).
     """
 
     arm: str
@@ -160,7 +161,7 @@ class GraspDecision:
     pitch_rad: float
     tool_above_item_bottom_m: float
     p_WToolEntry: np.ndarray | None = None
-    way_in_voxels: int = 0
+    way_voxels: int = 0
 
 
 class GraspDecisionError(ValueError):

@@ -57,6 +57,7 @@ from shelfpick.planning.grasp_layout import (
     entry_points,
     extent_along,
     finger_margins,
+    held_box_Tool,
 )
 from shelfpick.planning.top_pinch import top_candidate
 
@@ -76,7 +77,7 @@ class GraspCandidate:
         decision: The grasp (None when refused before one could be laid out).
         refused: Why the candidate is refused before IK ("" when it is not).
         blocked_voxels: Other items' voxels in the open hand's way at the grasp (its fingers and
-            palm there and on the way down to it; the way in is ``decision.way_in_voxels``).
+            palm there and on the way down to it; the way in is ``decision.way_voxels``).
         outcome: What happened when it was tried (filled by the planner and the controller).
         from_model: Laid out on the fitted model (False: the segment's fallback grasp).
     """
@@ -107,7 +108,7 @@ class GraspCandidate:
             record["finger_open_m"] = round(float(self.decision.finger_open_m), 4)
             record["item_width_m"] = round(float(self.decision.item_width_m), 4)
             record["lift_m"] = round(float(self.decision.lift_m), 4)
-            record["way_in_voxels"] = int(self.decision.way_in_voxels)
+            record["way_voxels"] = int(self.decision.way_voxels)
         return record
 
 
@@ -201,9 +202,10 @@ def _front_candidate(
     R_WTool = tool_rotation_W(R_WBin @ approach_Bin, R_WBin @ closing_Bin, R_WBin @ up, pitch)
     max_lift = min(ceiling_room_m(item, tool_z, pitch, half[2]),
                    front_max_lift_m(p_grasp, approach_Bin, pitch, half))
-    lift, p_above, entry, blocked, way_in = clear_way_in(
-        obstacles_Bin, p_grasp, lift, max(lift, max_lift), (R_WBin.inverse() @ R_WTool).matrix(),
-        opening, entry_for, config.max_blocked_voxels,
+    R_BinTool = (R_WBin.inverse() @ R_WTool).matrix()
+    lift, p_above, entry, blocked, way = clear_way_in(
+        obstacles_Bin, p_grasp, lift, max(lift, max_lift), R_BinTool, opening, entry_for,
+        config.max_blocked_voxels, held_box_Tool(corners, p_grasp, R_BinTool),
     )
     if isinstance(entry, str):
         return None, entry, 0, yaw_deg
@@ -214,7 +216,7 @@ def _front_candidate(
         finger_open_m=opening, finger_closed_m=max(0.0, width / 2 - grasp_config.squeeze_m),
         item_width_m=width, item_height_m=item.height_m, lift_m=lift, pitch_rad=pitch,
         tool_above_item_bottom_m=float(tool_z - item.bottom_z_Bin),
-        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry, way_in_voxels=way_in,
+        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry, way_voxels=way,
     )
     return decision, "", blocked, yaw_deg
 
@@ -322,8 +324,8 @@ def grasp_candidates(
         score -= config.blocked_voxel_penalty * blocked
         if decision is not None:
             score -= config.width_penalty_per_m * decision.item_width_m
-            if decision.way_in_voxels > config.max_blocked_voxels:
-                score -= config.blocked_way_in_penalty
+            if decision.way_voxels > config.max_blocked_voxels:
+                score -= config.blocked_way_penalty
         if not refused and blocked > config.max_blocked_voxels:
             refused = f"{blocked} voxels of another item in the open hand's way at the grasp"
         if not refused and decision is not None:

@@ -70,9 +70,9 @@ class GraspCandidatesConfig:
         max_blocked_voxels: More such voxels than this refuse the candidate (a few are the
             FCN's stray labels on the target's own border; a neighbour's side between the
             fingers is dozens).
-        blocked_way_in_penalty: Score lost by a candidate whose hand, even entering as high as
-            it may, meets more than ``max_blocked_voxels`` on its way in (it pushes a
-            neighbour in front; still tried when nothing better is left).
+        blocked_way_penalty: Score lost by a candidate whose hand on its way in, or the item it
+            carries out, meets more than ``max_blocked_voxels`` even as high as the hand may
+            enter (it pushes a neighbour in front; still tried when nothing better is left).
         top_fingertip_floor_clearance_m: A top pinch's fingertips stay this far above the floor.
         ceiling_clearance_m: Room kept between the forearm and the bin's ceiling.
         min_pad_contact_m: Where a pad meets the item's side must be at least this wide in
@@ -95,7 +95,7 @@ class GraspCandidatesConfig:
     low_pitch_penalty: float = 0.05
     blocked_voxel_penalty: float = 0.05
     max_blocked_voxels: int = 10
-    blocked_way_in_penalty: float = 0.5
+    blocked_way_penalty: float = 0.5
     top_fingertip_floor_clearance_m: float = 0.008
     ceiling_clearance_m: float = 0.0
     min_pad_contact_m: float = 0.005
@@ -166,42 +166,55 @@ def extent_along(corners: np.ndarray, direction: np.ndarray) -> float:
     return float(values.max() - values.min())
 
 
+def _path_samples(path_Bin: np.ndarray, step_m: float) -> np.ndarray:
+    """(S, 3) points along ``path_Bin``'s polyline, every ``step_m`` at most."""
+    samples = [path_Bin[:1]]
+    for start, end in zip(path_Bin[:-1], path_Bin[1:], strict=True):
+        count = max(1, int(np.ceil(np.linalg.norm(end - start) / step_m)))
+        samples.append(start + np.linspace(0.0, 1.0, count + 1)[1:, None] * (end - start))
+    return np.concatenate(samples)
+
+
 def blocked_voxels(
     obstacles_Bin: np.ndarray, path_Bin: np.ndarray, R_BinTool: np.ndarray, opening_m: float,
-    step_m: float = 0.005,
+    step_m: float = 0.005, held_Tool: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> int:
     """Other items' voxels the open hand would meet: inside either finger's box or the palm's,
-    at the grasp or anywhere on its way in.
+    at the grasp or anywhere on its way in (or, given ``held_Tool``, inside the held item's box
+    on its way out).
 
-    The way in is ``path_Bin``'s polyline of the tool's positions (say the grasp, the point
-    above it, the entry, the pre-grasp), sampled every ``step_m``; the hand keeps its
-    orientation on it. A neighbour in front of the target, one
-    beside it where the palm comes down, or one over a finger's place all count.
+    The way is ``path_Bin``'s polyline of the tool's positions (say the grasp, the point above
+    it, the entry, the pre-grasp), sampled every ``step_m``; the hand keeps its orientation on
+    it. A neighbour in front of the target, one beside it where the palm comes down, or one over
+    a finger's place all count.
 
     Args:
         obstacles_Bin: (N, 3) the other items' voxel centers.
         path_Bin: (K, 3) the tool's positions along the way.
         R_BinTool: The tool's orientation (+z along the fingers, +y closing).
         opening_m: Each finger's distance from the tool's axis.
-        step_m: The sampling step along the way in.
+        step_m: The sampling step along the way.
+        held_Tool: The held item's box in the tool frame (its lower and upper corners): count
+            what it meets instead of the open hand.
     """
     obstacles_Bin = np.asarray(obstacles_Bin, dtype=float).reshape(-1, 3)
     path_Bin = np.asarray(path_Bin, dtype=float).reshape(-1, 3)
     if len(obstacles_Bin) == 0:
         return 0
-    samples = [path_Bin[:1]]
-    for start, end in zip(path_Bin[:-1], path_Bin[1:], strict=True):
-        count = max(1, int(np.ceil(np.linalg.norm(end - start) / step_m)))
-        samples.append(start + np.linspace(0.0, 1.0, count + 1)[1:, None] * (end - start))
-    samples = np.concatenate(samples)
-    # Only voxels within the hand's reach of the way in can be met.
+    samples = _path_samples(path_Bin, step_m)
+    # Only voxels within the hand's (or the item's) reach of the way can be met.
     reach = opening_m + FINGER_PAD_THICKNESS_M + FINGER_LENGTH_M + PALM_SIZE_M[2] + PALM_SIZE_M[1]
+    if held_Tool is not None:
+        reach = float(np.max(np.abs(np.asarray(held_Tool))))
     near = np.all((obstacles_Bin >= samples.min(axis=0) - reach)
                   & (obstacles_Bin <= samples.max(axis=0) + reach), axis=1)
     points = obstacles_Bin[near]
     blocked = np.zeros(len(points), dtype=bool)
     for p_Tool in samples:
         local = (points - p_Tool) @ R_BinTool
+        if held_Tool is not None:
+            blocked |= np.all((local >= held_Tool[0]) & (local <= held_Tool[1]), axis=1)
+            continue
         along_y, along_z = np.abs(local[:, 1]), local[:, 2]
         fingers = ((along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
                    & (np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2)
@@ -213,18 +226,30 @@ def blocked_voxels(
     return int(np.count_nonzero(blocked))
 
 
+def held_box_Tool(corners_Bin: np.ndarray, p_grasp: np.ndarray, R_BinTool: np.ndarray,
+                  shrink_m: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """The held item's box in the tool frame (lower and upper corners), from its corners in the
+    bin frame and the grasp, shrunk by ``shrink_m`` (the voxels of a neighbour that touches it
+    are no obstacle on the way out: the item leaves them as it rises)."""
+    local = (np.asarray(corners_Bin, dtype=float) - p_grasp) @ R_BinTool
+    return local.min(axis=0) + shrink_m, local.max(axis=0) - shrink_m
+
+
 def clear_way_in(
     obstacles_Bin: np.ndarray, p_grasp: np.ndarray, lift_m: float, max_lift_m: float,
-    R_BinTool: np.ndarray, opening_m: float, entry_for, max_blocked: int, step_m: float = 0.01,
+    R_BinTool: np.ndarray, opening_m: float, entry_for, max_blocked: int,
+    held_Tool: tuple[np.ndarray, np.ndarray] | None = None, step_m: float = 0.01,
 ):
-    """The lowest way in over the neighbours: the lift (from ``lift_m`` up to ``max_lift_m``, in
-    ``step_m`` steps) whose way in meets at most ``max_blocked`` other items' voxels, else the
-    one that meets the fewest.
+    """The lowest way in and out over the neighbours: the lift (from ``lift_m`` up to
+    ``max_lift_m``, in ``step_m`` steps) whose way meets at most ``max_blocked`` other items'
+    voxels, else the one that meets the fewest.
 
     Entering at the lift's height, the open hand passes over whatever stands between the bin's
-    opening and the target; too low, it sweeps a neighbour along or comes down on it. The way in
-    is the hand's path from the pre-grasp to the point above the grasp; what the hand meets at
-    the grasp and on its way down to it is counted apart (the candidate's blocked voxels).
+    opening and the target; too low, it sweeps a neighbour along or comes down on it. Carried out
+    the same way at the same height, the item (``held_Tool``, its box in the tool frame) must
+    pass over them too. The way is the tool's path between the pre-grasp and the point above the
+    grasp; what the hand meets at the grasp and on its way down to it is counted apart (the
+    candidate's blocked voxels).
 
     Args:
         obstacles_Bin: (N, 3) the other items' voxel centers.
@@ -235,11 +260,12 @@ def clear_way_in(
         opening_m: Each finger's distance from the tool's axis.
         entry_for: ``p_above -> (p_pregrasp, p_entry or None)``, or a refusal string.
         max_blocked: See above.
+        held_Tool: The held item's box in the tool frame (:func:`held_box_Tool`), or None.
         step_m: See above.
 
     Returns:
         (lift, p_above, entry or refusal, voxels met at the grasp and on the way down, voxels
-        met on the way in).
+        met on the way in and out).
     """
     up = np.array([0.0, 0.0, 1.0])
     best = None
@@ -250,13 +276,15 @@ def clear_way_in(
         if isinstance(entry, str):
             return best if best is not None else (lift, p_above, entry, 0, 0)
         p_pregrasp, p_entry = entry
-        path_in = [p_above, *([] if p_entry is None else [p_entry]), p_pregrasp]
-        way_in = blocked_voxels(obstacles_Bin, np.array(path_in), R_BinTool, opening_m)
-        if best is None or way_in < best[4]:
+        path = np.array([p_above, *([] if p_entry is None else [p_entry]), p_pregrasp])
+        way = blocked_voxels(obstacles_Bin, path, R_BinTool, opening_m)
+        if held_Tool is not None:
+            way += blocked_voxels(obstacles_Bin, path, R_BinTool, opening_m, held_Tool=held_Tool)
+        if best is None or way < best[4]:
             down = blocked_voxels(obstacles_Bin, np.array([p_grasp, p_above]), R_BinTool,
                                   opening_m)
-            best = (lift, p_above, entry, down, way_in)
-        if way_in <= max_blocked or len(obstacles_Bin) == 0:
+            best = (lift, p_above, entry, down, way)
+        if way <= max_blocked or len(obstacles_Bin) == 0:
             break
     return best
 
@@ -291,4 +319,5 @@ __all__ = [
     "entry_points",
     "extent_along",
     "finger_margins",
+    "held_box_Tool",
 ]

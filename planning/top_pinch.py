@@ -38,6 +38,7 @@ from shelfpick.planning.grasp_layout import (
     entry_points,
     extent_along,
     finger_margins,
+    held_box_Tool,
 )
 
 _UP = np.array([0.0, 0.0, 1.0])
@@ -128,11 +129,11 @@ def top_candidate(
     R_WBin = frame.X_WBin.rotation()
     R_WTool = tool_rotation_W(R_WBin @ (-cos_t * _UP - sin_t * lean_Bin), R_WBin @ closing_Bin,
                               R_WBin @ _UP, 0.0)
-    lift, p_above, entry, blocked, way_in = clear_way_in(
-        obstacles_Bin, p_grasp, lift, lift + half[2] + 1e-4 - hand_top,
-        (R_WBin.inverse() @ R_WTool).matrix(), opening,
+    R_BinTool = (R_WBin.inverse() @ R_WTool).matrix()
+    lift, p_above, entry, blocked, way = clear_way_in(
+        obstacles_Bin, p_grasp, lift, lift + half[2] + 1e-4 - hand_top, R_BinTool, opening,
         lambda p: entry_points(frame, p, hand_half_y, hand_half_x, config, pregrasp_standoff_m),
-        config.max_blocked_voxels,
+        config.max_blocked_voxels, held_box_Tool(corners, p_grasp, R_BinTool),
     )
     if isinstance(entry, str):
         return None, entry, 0
@@ -143,7 +144,7 @@ def top_candidate(
         finger_open_m=opening, finger_closed_m=max(0.0, width / 2 - grasp_config.squeeze_m),
         item_width_m=width, item_height_m=top - bottom, lift_m=lift, pitch_rad=0.0,
         tool_above_item_bottom_m=float(tool_z - bottom),
-        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry, way_in_voxels=way_in,
+        p_WToolEntry=None if p_entry is None else frame.X_WBin @ p_entry, way_voxels=way,
     )
     return decision, "", blocked
 

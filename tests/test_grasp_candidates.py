@@ -17,6 +17,7 @@ from shelfpick.planning.grasp_candidates import (
     grasp_candidates,
     horizontal_axes_Bin,
 )
+from shelfpick.planning.grasp_layout import blocked_voxels, held_box_Tool
 
 X_WShelf = RigidTransform()
 BIN = "bin_K"
@@ -185,7 +186,7 @@ def test_a_front_pinch_enters_over_a_low_neighbour_in_front_of_the_target():
     X_WBin, half = bin_frame()
     box = item_on_floor((-0.10, 0.0), (0.12, 0.06, 0.05))
     clear = grasp_candidates(box, X_WShelf, BIN, X_WBase)
-    assert clear[0].kind == FRONT and clear[0].decision.way_in_voxels == 0
+    assert clear[0].kind == FRONT and clear[0].decision.way_voxels == 0
     # A neighbour 5 cm tall lying on the floor between the opening and the target (a few cm in
     # front of where the palm stops), as wide as the open hand: the hand at the usual lift would
     # sweep through its top.
@@ -197,17 +198,17 @@ def test_a_front_pinch_enters_over_a_low_neighbour_in_front_of_the_target():
     # Pitched down as usual, the forearm under the fascia lets the hand rise too little: its
     # way in stays blocked, so it is tried only after the others (not refused).
     pitched = [c for c in over if c.name == clear[0].name][0]
-    assert not pitched.refused and pitched.decision.way_in_voxels > config.max_blocked_voxels
-    assert pitched.score == pytest.approx(clear[0].score - config.blocked_way_in_penalty)
+    assert not pitched.refused and pitched.decision.way_voxels > config.max_blocked_voxels
+    assert pitched.score == pytest.approx(clear[0].score - config.blocked_way_penalty)
     # Pitched less, the same pinch enters higher, over the neighbour.
     best = over[0]
     assert "low pitch" in best.name and not best.refused
-    assert best.decision.way_in_voxels <= config.max_blocked_voxels
+    assert best.decision.way_voxels <= config.max_blocked_voxels
     low = [c for c in clear if c.name == best.name][0]
     np.testing.assert_allclose(best.decision.X_WToolGrasp.translation(),
                                low.decision.X_WToolGrasp.translation())
     assert best.decision.lift_m > low.decision.lift_m
-    assert best.record()["way_in_voxels"] == best.decision.way_in_voxels
+    assert best.record()["way_voxels"] == best.decision.way_voxels
 
 
 def test_a_neighbour_where_the_palm_comes_down_blocks_the_grasp():
@@ -226,3 +227,24 @@ def test_a_neighbour_where_the_palm_comes_down_blocks_the_grasp():
     same = [c for c in blocked if c.name == clear.name][0]
     assert same.blocked_voxels > GraspCandidatesConfig().max_blocked_voxels
     assert "in the open hand's way at the grasp" in same.refused
+
+
+def test_the_held_item_carried_out_counts_what_it_would_sweep_along():
+    # The tool pointing into the bin (-x), closing along y (its x is the bin's z); the item held
+    # 3 to 8 cm ahead of it, hanging 4 cm below it.
+    R_BinTool = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    p_grasp = np.array([-0.10, 0.0, 0.0])
+    corners_Bin = p_grasp + np.array([[dx, dy, dz] for dx in (-0.08, -0.03)
+                                      for dy in (-0.02, 0.02) for dz in (-0.04, 0.01)])
+    held = held_box_Tool(corners_Bin, p_grasp, R_BinTool, shrink_m=0.0)
+    np.testing.assert_allclose(held[0], [-0.04, -0.02, 0.03], atol=1e-12)
+    np.testing.assert_allclose(held[1], [0.01, 0.02, 0.08], atol=1e-12)
+    way_out = np.array([p_grasp, [0.30, 0.0, 0.0]])
+    # A neighbour's voxel on the way out, 3 cm below the tool: under the open hand (its palm
+    # reaches 2 cm down), in the item's way.
+    low = np.array([[0.05, 0.0, -0.03]])
+    assert blocked_voxels(low, way_out, R_BinTool, 0.03) == 0
+    assert blocked_voxels(low, way_out, R_BinTool, 0.03, held_Tool=held) == 1
+    # Beside the way (10 cm across) neither meets it.
+    aside = low + [0.0, 0.10, 0.0]
+    assert blocked_voxels(aside, way_out, R_BinTool, 0.03, held_Tool=held) == 0
