@@ -208,22 +208,18 @@ def blocked_voxels(
         reach = float(np.max(np.abs(np.asarray(held_Tool))))
     near = np.all((obstacles_Bin >= samples.min(axis=0) - reach)
                   & (obstacles_Bin <= samples.max(axis=0) + reach), axis=1)
-    points = obstacles_Bin[near]
-    blocked = np.zeros(len(points), dtype=bool)
-    for p_Tool in samples:
-        local = (points - p_Tool) @ R_BinTool
-        if held_Tool is not None:
-            blocked |= np.all((local >= held_Tool[0]) & (local <= held_Tool[1]), axis=1)
-            continue
-        along_y, along_z = np.abs(local[:, 1]), local[:, 2]
-        fingers = ((along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
-                   & (np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2)
-                   & (np.abs(along_z) <= FINGER_LENGTH_M / 2))
-        palm = ((np.abs(local[:, 0]) <= PALM_SIZE_M[0] / 2) & (along_y <= PALM_SIZE_M[1] / 2)
-                & (along_z < -FINGER_LENGTH_M / 2)
-                & (along_z >= -FINGER_LENGTH_M / 2 - PALM_SIZE_M[2]))
-        blocked |= fingers | palm
-    return int(np.count_nonzero(blocked))
+    # (S, N, 3): each voxel in the tool frame at each sample.
+    local = (obstacles_Bin[near][None, :, :] - samples[:, None, :]) @ R_BinTool
+    if held_Tool is not None:
+        inside = np.all((local >= held_Tool[0]) & (local <= held_Tool[1]), axis=2)
+        return int(np.count_nonzero(inside.any(axis=0)))
+    across, along_y, along_z = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]
+    fingers = ((along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
+               & (across <= FINGER_PAD_WIDTH_M / 2) & (np.abs(along_z) <= FINGER_LENGTH_M / 2))
+    palm = ((across <= PALM_SIZE_M[0] / 2) & (along_y <= PALM_SIZE_M[1] / 2)
+            & (along_z < -FINGER_LENGTH_M / 2)
+            & (along_z >= -FINGER_LENGTH_M / 2 - PALM_SIZE_M[2]))
+    return int(np.count_nonzero((fingers | palm).any(axis=0)))
 
 
 def held_box_Tool(corners_Bin: np.ndarray, p_grasp: np.ndarray, R_BinTool: np.ndarray,
