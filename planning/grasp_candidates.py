@@ -205,7 +205,7 @@ def _front_candidate(
     R_BinTool = (R_WBin.inverse() @ R_WTool).matrix()
     lift, p_above, entry, blocked, way = clear_way_in(
         obstacles_Bin, p_grasp, lift, max(lift, max_lift), R_BinTool, opening, entry_for,
-        config.max_blocked_voxels, held_box_Tool(corners, p_grasp, R_BinTool),
+        config.max_blocked_voxels, held_box_Tool(box, frame.X_WBin, p_grasp, R_BinTool),
     )
     if isinstance(entry, str):
         return None, entry, 0, yaw_deg

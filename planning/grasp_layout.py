@@ -177,7 +177,7 @@ def _path_samples(path_Bin: np.ndarray, step_m: float) -> np.ndarray:
 
 def blocked_voxels(
     obstacles_Bin: np.ndarray, path_Bin: np.ndarray, R_BinTool: np.ndarray, opening_m: float,
-    step_m: float = 0.005, held_Tool: tuple[np.ndarray, np.ndarray] | None = None,
+    step_m: float = 0.005, held_Tool: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> int:
     """Other items' voxels the open hand would meet: inside either finger's box or the palm's,
     at the grasp or anywhere on its way in (or, given ``held_Tool``, inside the held item's box
@@ -194,8 +194,9 @@ def blocked_voxels(
         R_BinTool: The tool's orientation (+z along the fingers, +y closing).
         opening_m: Each finger's distance from the tool's axis.
         step_m: The sampling step along the way.
-        held_Tool: The held item's box in the tool frame (its lower and upper corners): count
-            what it meets instead of the open hand.
+        held_Tool: The held item's box in the tool frame (:func:`held_box_Tool`): count what
+            it meets instead of the open hand, leaving out what lies inside it at the path's
+            start (the grasp).
     """
     obstacles_Bin = np.asarray(obstacles_Bin, dtype=float).reshape(-1, 3)
     path_Bin = np.asarray(path_Bin, dtype=float).reshape(-1, 3)
@@ -205,14 +206,16 @@ def blocked_voxels(
     # Only voxels within the hand's (or the item's) reach of the way can be met.
     reach = opening_m + FINGER_PAD_THICKNESS_M + FINGER_LENGTH_M + PALM_SIZE_M[2] + PALM_SIZE_M[1]
     if held_Tool is not None:
-        reach = float(np.max(np.abs(np.asarray(held_Tool))))
+        reach = float(np.linalg.norm(held_Tool[0]) + np.linalg.norm(held_Tool[2]))
     near = np.all((obstacles_Bin >= samples.min(axis=0) - reach)
                   & (obstacles_Bin <= samples.max(axis=0) + reach), axis=1)
     # (S, N, 3): each voxel in the tool frame at each sample.
     local = (obstacles_Bin[near][None, :, :] - samples[:, None, :]) @ R_BinTool
     if held_Tool is not None:
-        inside = np.all((local >= held_Tool[0]) & (local <= held_Tool[1]), axis=2)
-        return int(np.count_nonzero(inside.any(axis=0)))
+        # What lies inside the item where it stands is the item (mislabelled) or rides on it.
+        at_grasp = _in_held_box((obstacles_Bin[near] - path_Bin[0]) @ R_BinTool, held_Tool)
+        inside = _in_held_box(local, held_Tool).any(axis=0) & ~at_grasp
+        return int(np.count_nonzero(inside))
     across, along_y, along_z = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]
     fingers = ((along_y >= opening_m) & (along_y <= opening_m + FINGER_PAD_THICKNESS_M)
                & (across <= FINGER_PAD_WIDTH_M / 2) & (np.abs(along_z) <= FINGER_LENGTH_M / 2))
@@ -222,19 +225,30 @@ def blocked_voxels(
     return int(np.count_nonzero((fingers | palm).any(axis=0)))
 
 
-def held_box_Tool(corners_Bin: np.ndarray, p_grasp: np.ndarray, R_BinTool: np.ndarray,
-                  shrink_m: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
-    """The held item's box in the tool frame (lower and upper corners), from its corners in the
-    bin frame and the grasp, shrunk by ``shrink_m`` (the voxels of a neighbour that touches it
-    are no obstacle on the way out: the item leaves them as it rises)."""
-    local = (np.asarray(corners_Bin, dtype=float) - p_grasp) @ R_BinTool
-    return local.min(axis=0) + shrink_m, local.max(axis=0) - shrink_m
+def held_box_Tool(
+    box: TargetBox, X_WBin: RigidTransform, p_grasp: np.ndarray, R_BinTool: np.ndarray,
+    shrink_m: float = 0.005,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The held item's box in the tool frame: (its center, its axes as columns, its half
+    sizes), shrunk by ``shrink_m`` on each side (the voxels of a neighbour that touches it are
+    no obstacle on the way out: the item leaves them as it rises)."""
+    X_BinItem, size_m = X_WBin.inverse() @ box.X_WItem, box.size_m
+    R_ToolBin = np.asarray(R_BinTool, dtype=float).T
+    p_ToolItem = R_ToolBin @ (X_BinItem.translation() - np.asarray(p_grasp, dtype=float))
+    R_ToolItem = R_ToolBin @ X_BinItem.rotation().matrix()
+    half_m = np.maximum(np.asarray(size_m, dtype=float) / 2 - shrink_m, 0.0)
+    return p_ToolItem, R_ToolItem, half_m
+
+
+def _in_held_box(local_Tool: np.ndarray, held_Tool) -> np.ndarray:
+    p_ToolItem, R_ToolItem, half_m = held_Tool
+    return np.all(np.abs((local_Tool - p_ToolItem) @ R_ToolItem) <= half_m, axis=-1)
 
 
 def clear_way_in(
     obstacles_Bin: np.ndarray, p_grasp: np.ndarray, lift_m: float, max_lift_m: float,
     R_BinTool: np.ndarray, opening_m: float, entry_for, max_blocked: int,
-    held_Tool: tuple[np.ndarray, np.ndarray] | None = None, step_m: float = 0.01,
+    held_Tool: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, step_m: float = 0.01,
 ):
     """The lowest way in and out over the neighbours: the lift (from ``lift_m`` up to
     ``max_lift_m``, in ``step_m`` steps) whose way meets at most ``max_blocked`` other items'
@@ -275,7 +289,9 @@ def clear_way_in(
         path = np.array([p_above, *([] if p_entry is None else [p_entry]), p_pregrasp])
         way = blocked_voxels(obstacles_Bin, path, R_BinTool, opening_m)
         if held_Tool is not None:
-            way += blocked_voxels(obstacles_Bin, path, R_BinTool, opening_m, held_Tool=held_Tool)
+            # Lifted from the grasp, then carried out.
+            way += blocked_voxels(obstacles_Bin, np.concatenate([[p_grasp], path]), R_BinTool,
+                                  opening_m, held_Tool=held_Tool)
         if best is None or way < best[4]:
             down = blocked_voxels(obstacles_Bin, np.array([p_grasp, p_above]), R_BinTool,
                                   opening_m)

@@ -133,7 +133,7 @@ def top_candidate(
     lift, p_above, entry, blocked, way = clear_way_in(
         obstacles_Bin, p_grasp, lift, lift + half[2] + 1e-4 - hand_top, R_BinTool, opening,
         lambda p: entry_points(frame, p, hand_half_y, hand_half_x, config, pregrasp_standoff_m),
-        config.max_blocked_voxels, held_box_Tool(corners, p_grasp, R_BinTool),
+        config.max_blocked_voxels, held_box_Tool(box, frame.X_WBin, p_grasp, R_BinTool),
     )
     if isinstance(entry, str):
         return None, entry, 0

@@ -230,21 +230,29 @@ def test_a_neighbour_where_the_palm_comes_down_blocks_the_grasp():
 
 
 def test_the_held_item_carried_out_counts_what_it_would_sweep_along():
-    # The tool pointing into the bin (-x), closing along y (its x is the bin's z); the item held
-    # 3 to 8 cm ahead of it, hanging 4 cm below it.
+    # The tool pointing into the bin (-x), closing along y (its x is the bin's z); the item, a
+    # 5 cm box turned 30 deg about the vertical, held 5.5 cm ahead of the tool, its center 1.5 cm
+    # below it.
     R_BinTool = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
     p_grasp = np.array([-0.10, 0.0, 0.0])
-    corners_Bin = p_grasp + np.array([[dx, dy, dz] for dx in (-0.08, -0.03)
-                                      for dy in (-0.02, 0.02) for dz in (-0.04, 0.01)])
-    held = held_box_Tool(corners_Bin, p_grasp, R_BinTool, shrink_m=0.0)
-    np.testing.assert_allclose(held[0], [-0.04, -0.02, 0.03], atol=1e-12)
-    np.testing.assert_allclose(held[1], [0.01, 0.02, 0.08], atol=1e-12)
+    item = TargetBox(RigidTransform(RotationMatrix.MakeZRotation(np.pi / 6),
+                                    p_grasp + [-0.055, 0.0, -0.015]), np.full(3, 0.05))
+    p_ToolItem, R_ToolItem, half = held_box_Tool(item, RigidTransform(), p_grasp, R_BinTool,
+                                                 shrink_m=0.0)
+    np.testing.assert_allclose(p_ToolItem, [-0.015, 0.0, 0.055], atol=1e-12)
+    np.testing.assert_allclose(half, [0.025] * 3)
+    np.testing.assert_allclose(R_BinTool @ R_ToolItem, item.X_WItem.rotation().matrix(),
+                               atol=1e-12)
+    held = (p_ToolItem, R_ToolItem, half)
     way_out = np.array([p_grasp, [0.30, 0.0, 0.0]])
     # A neighbour's voxel on the way out, 3 cm below the tool: under the open hand (its palm
     # reaches 2 cm down), in the item's way.
     low = np.array([[0.05, 0.0, -0.03]])
     assert blocked_voxels(low, way_out, R_BinTool, 0.03) == 0
     assert blocked_voxels(low, way_out, R_BinTool, 0.03, held_Tool=held) == 1
-    # Beside the way (10 cm across) neither meets it.
+    # Beside the way (10 cm across) the item does not meet it, nor what lies inside the item
+    # where it was grasped (its own mislabelled voxels, or what rides on it).
     aside = low + [0.0, 0.10, 0.0]
-    assert blocked_voxels(aside, way_out, R_BinTool, 0.03, held_Tool=held) == 0
+    own = np.array([p_grasp + [-0.055, 0.0, -0.015]])
+    assert blocked_voxels(np.concatenate([aside, own]), way_out, R_BinTool, 0.03,
+                          held_Tool=held) == 0
