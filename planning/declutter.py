@@ -54,6 +54,12 @@ def _ijk_Box(grid: MapGrid, flat: np.ndarray) -> np.ndarray:
     return -0.5 * np.asarray(grid.size_m) + (ijk + 0.5) * grid.voxel_size_m
 
 
+def mask_points_W(grid: MapGrid, mask: np.ndarray) -> np.ndarray:
+    """(N, 3) the world centers of the voxels set in ``mask`` (the grid's shape, or flat)."""
+    R_WBox, p_WBox, _ = _box_frame(grid)
+    return _ijk_Box(grid, np.flatnonzero(mask)) @ R_WBox.T + p_WBox
+
+
 def find_occluder(
     grid: MapGrid,
     labels: np.ndarray,
@@ -108,8 +114,7 @@ def find_occluder(
     values, counts = np.unique(blockers, return_counts=True)
     best = int(np.argmax(counts))
     label = int(values[best])
-    occupied = np.flatnonzero(item_mask(labels.reshape(shape), label))
-    points_W = _ijk_Box(grid, occupied) @ R_WBox.T + p_WBox
+    points_W = mask_points_W(grid, item_mask(labels.reshape(shape), label))
     return Occluder(label=label, hidden_voxels=int(counts[best]) * sample_stride**3,
                     points_W=points_W)
 

@@ -209,11 +209,12 @@ def blocked_voxels(
         reach = float(np.linalg.norm(held_Tool[0]) + np.linalg.norm(held_Tool[2]))
     near = np.all((obstacles_Bin >= samples.min(axis=0) - reach)
                   & (obstacles_Bin <= samples.max(axis=0) + reach), axis=1)
+    points = obstacles_Bin[near]
     # (S, N, 3): each voxel in the tool frame at each sample.
-    local = (obstacles_Bin[near][None, :, :] - samples[:, None, :]) @ R_BinTool
+    local = (points[None, :, :] - samples[:, None, :]) @ R_BinTool
     if held_Tool is not None:
         # What lies inside the item where it stands is the item (mislabelled) or rides on it.
-        at_grasp = _in_held_box((obstacles_Bin[near] - path_Bin[0]) @ R_BinTool, held_Tool)
+        at_grasp = _in_held_box((points - path_Bin[0]) @ R_BinTool, held_Tool)
         inside = _in_held_box(local, held_Tool).any(axis=0) & ~at_grasp
         return int(np.count_nonzero(inside))
     across, along_y, along_z = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from shelfpick.planning.declutter import NO_LABEL, item_mask
+from shelfpick.planning.declutter import NO_LABEL, item_mask, mask_points_W
 from shelfpick.planning.grasp_layout import TargetBox
 from shelfpick.planning.view_information import MapGrid
 
@@ -80,13 +80,6 @@ class RestingItem:
                 "num_voxels": int(len(self.points_W))}
 
 
-def _centers_Box(grid: MapGrid) -> tuple[np.ndarray, ...]:
-    """The voxel centers' coordinates along the box's three axes."""
-    half = 0.5 * np.asarray(grid.size_m, dtype=np.float64)
-    return tuple(-half[axis] + (np.arange(n) + 0.5) * grid.voxel_size_m
-                 for axis, n in enumerate(grid.shape))
-
-
 def target_solid_mask(
     grid: MapGrid, labels: np.ndarray, target_label: int, target_box: TargetBox | None = None
 ) -> np.ndarray:
@@ -96,12 +89,9 @@ def target_solid_mask(
     mask = item_mask(labels, target_label)
     if target_box is None:
         return mask
-    X_WBox = np.asarray(grid.X_WBox, dtype=np.float64)
-    X_WItem = target_box.X_WItem.GetAsMatrix4()
-    X_ItemBox = np.linalg.inv(X_WItem) @ X_WBox
-    x, y, z = np.meshgrid(*_centers_Box(grid), indexing="ij")
-    p_Box = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=0)
-    p_Item = X_ItemBox[:3, :3] @ p_Box + X_ItemBox[:3, 3:4]
+    p_Item = target_box.X_WItem.inverse().multiply(
+        mask_points_W(grid, np.ones(grid.shape, dtype=bool)).T
+    )
     inside = np.all(np.abs(p_Item) <= 0.5 * np.asarray(target_box.size_m)[:, None], axis=0)
     return mask | inside.reshape(grid.shape)
 
@@ -155,16 +145,8 @@ def find_resting_item(
         if columns < config.min_contact_columns:
             continue
         if best is None or columns > best.contact_columns:
-            best = RestingItem(int(label), columns, _points_W(grid, piece))
+            best = RestingItem(int(label), columns, mask_points_W(grid, piece))
     return best
-
-
-def _points_W(grid: MapGrid, mask: np.ndarray) -> np.ndarray:
-    X_WBox = np.asarray(grid.X_WBox, dtype=np.float64)
-    centers = _centers_Box(grid)
-    ijk = np.nonzero(mask)
-    p_Box = np.stack([centers[axis][ijk[axis]] for axis in range(3)], axis=1)
-    return p_Box @ X_WBox[:3, :3].T + X_WBox[:3, 3]
 
 
 def set_down_offset_Box(
