@@ -469,6 +469,30 @@ def item_primitives(name: str) -> list[Primitive]:
     return _BUILDERS[item.shape](item)
 
 
+def shape_solids(shape: str, dims_m) -> list[Primitive]:
+    """The colliding solids of an item of catalog shape kind ``shape`` and dims ``dims_m``
+    (longest, middle, shortest), in its body frame: its model as an item database would give it.
+
+    Raises:
+        ValueError: naming a shape kind with no builder, or bad dims.
+    """
+    if shape not in _BUILDERS:
+        raise ValueError(f"no builder for shape {shape!r}; known: {sorted(_BUILDERS)}")
+    dims = tuple(float(d) for d in np.ravel(dims_m))
+    if len(dims) != 3 or not all(math.isfinite(d) and d > 0 for d in dims):
+        raise ValueError(f"dims_m must be 3 finite positive lengths, got {dims}")
+    # The builders read only the dims and the colours; the colours do not collide.
+    stand_in = _ShapeStandIn(shape=shape, dims_m=dims, colors=((0.5, 0.5, 0.5),))
+    return [primitive for primitive in _BUILDERS[shape](stand_in) if primitive.collision]
+
+
+@dataclasses.dataclass(frozen=True)
+class _ShapeStandIn:
+    shape: str
+    dims_m: tuple[float, float, float]
+    colors: tuple[tuple[float, float, float], ...]
+
+
 def _unit_inertia(primitive: Primitive) -> tuple[float, UnitInertia]:
     """Returns (volume, unit inertia about the primitive's center in its own frame)."""
     if primitive.kind == "box":

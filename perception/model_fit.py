@@ -9,21 +9,25 @@ dimensions: the hidden part extends into space nobody observed, never into carve
 another item, and a touching neighbour neither pulls the model (its voxels explain nothing) nor
 lets it grow into it (its voxels are a penalty).
 
-Shapes. The catalog's kinds map to three primitives, posed like the item's body frame
-(:mod:`shelfpick.models.items`: at the bounding box's center, longest dimension along x,
-shortest along z):
+Shapes. The catalog's kinds map to shapes (:mod:`shelfpick.perception.model_shape`), posed like
+the item's body frame (:mod:`shelfpick.models.items`: at the bounding box's center, longest
+dimension along x, shortest along z):
 
-* ``box`` (size ``dims_m``): ``box`` and the composites whose envelope is a box: ``slab``
-  (folded cloth), ``brush`` (sleeve + handle on top), ``bear`` (torso + head), ``scissors``,
-  ``dumbbell`` (two box heads on a bar), ``three_spheres`` (balls on a card) and ``sippy_cup``
-  (body with handles across y). Carved space seen through their gaps costs their fits.
+* ``box`` (size ``dims_m``): ``box`` and ``slab`` (folded cloth).
+* ``composite``: the items whose envelope box has gaps, as the union of the solids
+  ``models/items.py`` builds for the shape and dims (``shape_solids``): ``brush`` (sleeve +
+  handle on top), ``bear`` (torso + head), ``scissors``, ``dumbbell`` (two heads on a bar),
+  ``three_spheres`` (balls on a card) and ``sippy_cup`` (body with handles across y). The
+  camera sees carved space through their gaps; inside the envelope it costs only where a part
+  is. Their pose is the envelope's, and so are their size and symmetries in the reports.
 * ``cylinder`` along the model's x: ``cylinder``, ``bottle``, ``cup`` (radius
   ``(middle + shortest) / 4``, length ``longest``, as ``models/items.py`` builds them); along z:
   ``ring`` and ``bowl`` (radius ``(longest + middle) / 4``, length ``shortest``).
 * ``sphere``: ``sphere`` (radius ``longest / 2``).
 
 Method (the cost and the search are in :mod:`shelfpick.perception.model_fit_search`): resting
-hypotheses (a box on each of its 3 face pairs, a cylinder standing or lying, a sphere) times yaws
+hypotheses (a box on each of its 3 face pairs, a composite on each of its 6 faces, a cylinder
+standing or lying, a sphere) times yaws
 every ``yaw_step_deg`` are screened on a subset of the evidence, the best few refined by a
 pattern search over position, yaw and a small tilt, the best polished on more of the evidence.
 The uncertainty is each dof's profile of the cost (read as a negative log-likelihood), plus the
@@ -41,22 +45,24 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from shelfpick.models.catalog import BACKGROUND_LABEL, CatalogItem
+from shelfpick.models.items import shape_solids
 from shelfpick.models.shelf import BinBox
 from shelfpick.perception import model_fit_search as search
 from shelfpick.perception.camera_model import as_pose_matrix, invert_pose
 from shelfpick.perception.label_map import NO_LABEL, LabelOccupancyMap
+from shelfpick.perception.model_shape import part_from_solid
 from shelfpick.perception.target_segment import target_segment_mask
 
 # Catalog shape kind -> (primitive, cylinder axis in the model frame).
 PRIMITIVE_OF_SHAPE: dict[str, tuple[str, int | None]] = {
     "box": (search.BOX, None),
     "slab": (search.BOX, None),
-    "brush": (search.BOX, None),
-    "bear": (search.BOX, None),
-    "scissors": (search.BOX, None),
-    "dumbbell": (search.BOX, None),
-    "three_spheres": (search.BOX, None),
-    "sippy_cup": (search.BOX, None),
+    "brush": (search.COMPOSITE, None),
+    "bear": (search.COMPOSITE, None),
+    "scissors": (search.COMPOSITE, None),
+    "dumbbell": (search.COMPOSITE, None),
+    "three_spheres": (search.COMPOSITE, None),
+    "sippy_cup": (search.COMPOSITE, None),
     "cylinder": (search.CYLINDER, 0),
     "bottle": (search.CYLINDER, 0),
     "cup": (search.CYLINDER, 0),
@@ -75,16 +81,18 @@ class ModelPrimitive:
     """The primitive fitted for one item.
 
     Attributes:
-        kind: ``box``, ``cylinder`` or ``sphere``.
-        size_m: (3,) extents along the model's x, y, z.
+        kind: ``box``, ``cylinder``, ``sphere`` or ``composite``.
+        size_m: (3,) extents along the model's x, y, z (a composite's envelope).
         axis: The cylinder's axis of revolution in the model frame (0 = x, 2 = z); None otherwise.
         source_shape: The catalog shape kind it stands in for.
+        parts: A composite's solids in the model frame; empty otherwise.
     """
 
     kind: str
     size_m: tuple[float, float, float]
     axis: int | None
     source_shape: str
+    parts: tuple[search.Part, ...] = ()
 
     @property
     def half_size_m(self) -> np.ndarray:
@@ -92,7 +100,9 @@ class ModelPrimitive:
 
     def signed_distance_M(self, points_M) -> np.ndarray:
         """Signed distance (m, < 0 inside) of (..., 3) model-frame points to the surface."""
-        return search.signed_distance_M(self.kind, self.half_size_m, self.axis, points_M)
+        return search.signed_distance_M(
+            self.kind, self.half_size_m, self.axis, points_M, self.parts
+        )
 
 
 def model_primitive(shape: str, dims_m) -> ModelPrimitive:
@@ -111,6 +121,12 @@ def model_primitive(shape: str, dims_m) -> ModelPrimitive:
         raise ValueError(f"dims_m must be 3 finite positive lengths, got {np.ravel(dims_m)}")
     longest, middle, shortest = (float(d) for d in dims)
     kind, axis = PRIMITIVE_OF_SHAPE[shape]
+    if kind == search.COMPOSITE:
+        parts = tuple(
+            part_from_solid(solid.kind, solid.params, solid.X_BG.GetAsMatrix4())
+            for solid in shape_solids(shape, dims)
+        )
+        return ModelPrimitive(kind, (longest, middle, shortest), None, shape, parts)
     if kind == search.BOX:
         size = (longest, middle, shortest)
     elif kind == search.SPHERE:
@@ -218,7 +234,7 @@ class ModelFit:
 
     @property
     def shape(self) -> str:
-        """The primitive kind: ``box``, ``cylinder`` or ``sphere``."""
+        """The shape kind: ``box``, ``cylinder``, ``sphere`` or ``composite``."""
         return self.primitive.kind
 
     @property
@@ -381,7 +397,7 @@ def fit_model(
     problem, lower, upper = search.build_problem(
         primitive.kind, primitive.half_size_m, primitive.axis, target_Bin, free_Bin, other_Bin,
         voxel_size_m, 0.5 * bin_size_m, config.weights,
-        (config.max_target_points, config.max_model_samples),
+        (config.max_target_points, config.max_model_samples), primitive.parts,
     )
     best, refined = _search(problem, primitive, lower, upper, num_target, config)
     return _result(problem, primitive, best, refined, target_Bin, X_WBin, config)
@@ -443,7 +459,7 @@ def _search(problem, primitive, lower, upper, num_target, config):
     give_up_cost = math.inf
     for candidate in screened[: config.num_refined]:
         active = search.active_dofs(kind, axis, candidate.up_axis, config.refine_tilt)
-        known = tuple(c.theta for c in refined if c.up_axis == candidate.up_axis)
+        known = tuple(c.theta for c in refined if np.array_equal(c.R_rest, candidate.R_rest))
         result = search.pattern_search(
             problem, "medium", candidate, active, steps, 2.5 * min_steps, give_up_cost, known
         )

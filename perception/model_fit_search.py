@@ -34,8 +34,23 @@ import math
 import numpy as np
 import scipy.ndimage
 
-BOX, CYLINDER, SPHERE = "box", "cylinder", "sphere"
-PRIMITIVE_KINDS = (BOX, CYLINDER, SPHERE)
+from shelfpick.perception.model_shape import (
+    BOX,
+    COMPOSITE,
+    CYLINDER,
+    PRIMITIVE_KINDS,
+    SHAPE_KINDS,
+    SPHERE,
+    Part,
+    half_extents_Bin,
+    interior_samples_M,
+    signed_distance_M,
+)
+
+__all__ = [
+    "BOX", "COMPOSITE", "CYLINDER", "PRIMITIVE_KINDS", "SHAPE_KINDS", "SPHERE", "Part",
+    "half_extents_Bin", "interior_samples_M", "signed_distance_M",
+]
 NUM_DOFS = 6
 X, Y, Z, YAW, TILT_X, TILT_Y = range(NUM_DOFS)
 # Points (poses x (target + other voxels + samples)) per numpy batch: bounds the temporaries.
@@ -79,7 +94,8 @@ class Level:
 
 @dataclasses.dataclass(frozen=True)
 class Problem:
-    """A primitive to place and the evidence to place it in (bin frame)."""
+    """A shape to place and the evidence to place it in (bin frame); ``parts`` are a
+    composite's (:mod:`shelfpick.perception.model_shape`)."""
 
     kind: str
     half_size_m: np.ndarray
@@ -90,91 +106,7 @@ class Problem:
     grid_origin_Bin: np.ndarray
     weights: CostWeights
     levels: dict[str, Level]
-
-
-# ------------------------------------------------------------------------------------------------
-# Geometry of the primitives.
-
-
-def signed_distance_M(kind: str, half_size_m: np.ndarray, axis: int | None, points_M) -> np.ndarray:
-    """Signed distance (m; < 0 inside) of points (..., 3) in the model frame to a primitive.
-
-    Args:
-        kind: ``box``, ``cylinder`` or ``sphere``.
-        half_size_m: (3,) half extents along the model's x, y, z.
-        axis: The cylinder's axis of revolution (0, 1 or 2); unused otherwise.
-        points_M: (..., 3) points in the model frame.
-    """
-    points_M = np.asarray(points_M, dtype=np.float64)
-    if kind == BOX:
-        q = np.abs(points_M) - half_size_m
-        return _box_distance(q)
-    if kind == CYLINDER:
-        a, b = [i for i in range(3) if i != axis]
-        radial = np.sqrt(points_M[..., a] ** 2 + points_M[..., b] ** 2) - half_size_m[a]
-        axial = np.abs(points_M[..., axis]) - half_size_m[axis]
-        return _box_distance(np.stack([radial, axial], axis=-1))
-    if kind == SPHERE:
-        return np.sqrt(np.sum(points_M**2, axis=-1)) - half_size_m[0]
-    raise ValueError(f"unknown primitive kind {kind!r}: expected one of {PRIMITIVE_KINDS}")
-
-
-def _box_distance(q: np.ndarray) -> np.ndarray:
-    """The box SDF from ``q = |p| - half`` (any number of axes in the last dimension)."""
-    outside = np.sqrt(np.sum(np.maximum(q, 0.0) ** 2, axis=-1))
-    return outside + np.minimum(q.max(axis=-1), 0.0)
-
-
-def half_extents_Bin(kind: str, half_size_m, axis: int | None, R_BinModel) -> np.ndarray:
-    """(P, 3) half extents along the bin axes of the primitive rotated by (P, 3, 3) rotations."""
-    R = np.asarray(R_BinModel, dtype=np.float64).reshape(-1, 3, 3)
-    if kind == BOX:
-        return np.abs(R) @ half_size_m
-    if kind == CYLINDER:
-        radius = half_size_m[(axis + 1) % 3]
-        a = np.abs(R[:, :, axis])
-        return half_size_m[axis] * a + radius * np.sqrt(np.clip(1.0 - a**2, 0.0, 1.0))
-    return np.full((R.shape[0], 3), half_size_m[0])
-
-
-def primitive_volume_m3(kind: str, half_size_m, axis: int | None) -> float:
-    """The primitive's volume."""
-    if kind == BOX:
-        return float(np.prod(2.0 * np.asarray(half_size_m)))
-    if kind == CYLINDER:
-        radius = half_size_m[(axis + 1) % 3]
-        return math.pi * radius**2 * 2.0 * half_size_m[axis]
-    return 4.0 / 3.0 * math.pi * half_size_m[0] ** 3
-
-
-def interior_samples_M(
-    kind: str, half_size_m, axis: int | None, max_samples: int, voxel_size_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """A lattice of the primitive's interior, about ``max_samples`` points (no finer than a
-    voxel), and each sample's share of the model's volume in voxels.
-
-    Every axis gets at least two layers: a single middle layer would not see a thin item's faces
-    enter carved space until its middle did.
-    """
-    sizes = 2.0 * np.asarray(half_size_m, dtype=np.float64)
-    spacing = max(voxel_size_m, (np.prod(sizes) / max_samples) ** (1.0 / 3.0))
-    for _ in range(3):
-        counts = np.maximum(2, np.ceil(sizes / spacing - 1e-9)).astype(int)
-        free_axes = np.count_nonzero(counts > 2)
-        if np.prod(counts) <= 1.3 * max_samples or free_axes == 0:
-            break
-        # The forced layers of thin axes take their share: coarsen the others.
-        spacing *= (np.prod(counts) / max_samples) ** (1.0 / free_axes)
-    axes = [
-        -h + (np.arange(n) + 0.5) * (2.0 * h / n)
-        for h, n in zip(half_size_m, counts, strict=True)
-    ]
-    grids = np.meshgrid(*axes, indexing="ij")
-    samples = np.stack([g.reshape(-1) for g in grids], axis=1)
-    samples = samples[signed_distance_M(kind, half_size_m, axis, samples) < 0]
-    # The samples share the model's volume: the cost is an integral whatever their number.
-    volume_voxels = primitive_volume_m3(kind, half_size_m, axis) / voxel_size_m**3
-    return samples, np.full(samples.shape[0], volume_voxels / max(samples.shape[0], 1))
+    parts: tuple[Part, ...] = ()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -271,7 +203,8 @@ def _chunk_costs(problem: Problem, data: Level, R_rest: np.ndarray, thetas: np.n
     p = thetas[:, :3]
     # Row vectors: (t - p) R = (R^T (t - p))^T, the target in each model frame.
     target_M = (data.target_Bin[np.newaxis] - p[:, np.newaxis]) @ R
-    d = signed_distance_M(problem.kind, problem.half_size_m, problem.axis, target_M)
+    d = signed_distance_M(problem.kind, problem.half_size_m, problem.axis, target_M,
+                          problem.parts)
     tau = weights.surface_tolerance_voxels * voxel
     target_cost = np.minimum(d**2, tau**2).sum(axis=1) / tau**2 * data.target_scale
     # Samples in the bin frame, then in the grid's node coordinates.
@@ -285,7 +218,9 @@ def _chunk_costs(problem: Problem, data: Level, R_rest: np.ndarray, thetas: np.n
     other_cost = 0.0
     if data.other_Bin.shape[0]:
         other_M = (data.other_Bin[np.newaxis] - p[:, np.newaxis]) @ R
-        other_depth = -signed_distance_M(problem.kind, problem.half_size_m, problem.axis, other_M)
+        other_depth = -signed_distance_M(
+            problem.kind, problem.half_size_m, problem.axis, other_M, problem.parts
+        )
         other_cost = weights.other_weight * data.other_scale * np.sum(
             np.clip(other_depth / voxel - 0.5, 0.0, 1.0), axis=1
         )
@@ -302,12 +237,13 @@ def _chunk_costs(problem: Problem, data: Level, R_rest: np.ndarray, thetas: np.n
 
 
 def build_problem(
-    kind, half_size_m, axis, target_Bin, free_Bin, other_Bin, voxel, bin_half, weights, caps
+    kind, half_size_m, axis, target_Bin, free_Bin, other_Bin, voxel, bin_half, weights, caps,
+    parts: tuple[Part, ...] = (),
 ) -> tuple[Problem, np.ndarray, np.ndarray]:
     """The search problem (evidence levels, free-depth grid) and the seen target's extent.
 
     Args:
-        kind, half_size_m, axis: The primitive.
+        kind, half_size_m, axis: The shape (``parts``: a composite's).
         target_Bin, free_Bin, other_Bin: (N, 3), (M, 3), (K, 3) evidence voxel centers.
         voxel: The voxel size.
         bin_half: (3,) half size of the bin's inner box.
@@ -339,7 +275,9 @@ def build_problem(
         ("full", 4 * max_points, 2 * max_samples),
     ):
         target, other = subset(target_Bin, points_cap), subset(other_Bin, points_cap)
-        samples, sample_weights = interior_samples_M(kind, half_size_m, axis, samples_cap, voxel)
+        samples, sample_weights = interior_samples_M(
+            kind, half_size_m, axis, samples_cap, voxel, parts
+        )
         levels[name] = Level(
             target, target_Bin.shape[0] / target.shape[0],
             other, other_Bin.shape[0] / max(other.shape[0], 1),
@@ -347,7 +285,7 @@ def build_problem(
         )
     problem = Problem(
         kind, half_size_m, axis, voxel, np.asarray(bin_half, dtype=np.float64), grid, origin,
-        weights, levels,
+        weights, levels, tuple(parts),
     )
     return problem, lower, upper
 
@@ -537,8 +475,17 @@ def subset(points: np.ndarray, max_points: int) -> np.ndarray:
 def rest_hypotheses(kind: str, axis: int | None, yaw_step_deg: float):
     """``(up_axis, R_rest, yaws)`` of each resting hypothesis, with the yaws it needs: a box's
     yaw period is 180 degrees (its flips), a lying cylinder's too; a standing cylinder and a
-    sphere need one."""
+    sphere need one. A composite is not symmetric like its envelope (a cup's straw at one end,
+    a brush's handle on top): each of its 6 faces down, a full turn of yaws."""
     half_turn = np.arange(0.0, math.pi - 1e-9, math.radians(yaw_step_deg))
+    if kind == COMPOSITE:
+        full_turn = np.arange(0.0, 2.0 * math.pi - 1e-9, math.radians(yaw_step_deg))
+        flip = _axis_rotations(np.array(math.pi), 0)
+        return [
+            (up, R, full_turn)
+            for up in (2, 1, 0)
+            for R in (rest_rotation(up), flip @ rest_rotation(up))
+        ]
     if kind == SPHERE:
         return [(2, np.eye(3), np.zeros(1))]
     if kind == CYLINDER:

@@ -469,7 +469,7 @@ def test_every_catalog_shape_kind_has_a_primitive():
         )
     assert model_primitive("cup", (0.14, 0.11, 0.11)).axis == 0
     assert model_primitive("ring", (0.098, 0.094, 0.053)).axis == 2
-    assert model_primitive("dumbbell", (0.155, 0.075, 0.065)).kind == "box"
+    assert model_primitive("dumbbell", (0.155, 0.075, 0.065)).kind == "composite"
     assert model_primitive("sphere", (0.073,) * 3).kind == "sphere"
 
 
