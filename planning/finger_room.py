@@ -21,6 +21,21 @@ Walls = list[tuple[np.ndarray, float]]
 
 
 @dataclasses.dataclass(frozen=True)
+class FrontTrim:
+    """The bin's front trim: a part of the hand reaching past ``x_m`` (the bins' front plane, less
+    the clearance) is also held by ``walls``, the opening's sides (where a side flange narrows
+    the opening, closer than the bin's walls)."""
+
+    x_m: float
+    walls: Walls
+
+
+def _walls_at(x_m: float, walls: Walls, front: FrontTrim | None) -> Walls:
+    """The walls that hold a part of the hand reaching to ``x_m``."""
+    return walls if front is None or x_m <= front.x_m else walls + front.walls
+
+
+@dataclasses.dataclass(frozen=True)
 class HandPoint:
     """A point of the hand other than the fingers, relative to the tool: ``lateral_m`` along the
     closing axis, ``back_m`` against ``across_xy`` (behind the tool, for a front pinch's
@@ -48,12 +63,16 @@ def max_inner_distance_m(
     perpendicular_xy: np.ndarray,
     pad_half_extent_m: float,
     walls: Walls,
+    front: FrontTrim | None = None,
 ) -> float:
     """How far from ``center_xy`` along ``direction_xy`` a finger's inner face may be, with the
     finger (``FINGER_PAD_THICKNESS_M`` thick, ``pad_half_extent_m`` either side along
-    ``perpendicular_xy``) inside every wall half-plane ``n . p <= b``."""
+    ``perpendicular_xy``) inside every wall half-plane ``n . p <= b``, and inside the opening
+    where it may reach the front trim (its back end, with the finger as far out as it opens)."""
     limit = np.inf
-    for normal, offset in walls:
+    reach_x = (center_xy[0] + pad_half_extent_m * abs(perpendicular_xy[0])
+               + max(direction_xy[0], 0.0) * (GRIPPER_OPEN_M + FINGER_PAD_THICKNESS_M))
+    for normal, offset in _walls_at(reach_x, walls, front):
         along = float(normal @ direction_xy)
         if along <= 1e-9:
             continue
@@ -95,14 +114,15 @@ def finger_placement(
 
 def hand_shift_range(
     p_xy: np.ndarray, closing_xy: np.ndarray, across_xy: np.ndarray,
-    points: list[HandPoint], walls: Walls,
+    points: list[HandPoint], walls: Walls, front: FrontTrim | None = None,
 ) -> tuple[float, float] | str:
     """The tool shifts along ``closing_xy`` (from ``p_xy``) that keep every hand point inside
-    the walls, as ``(lowest, highest)``; or why none does."""
+    the walls (and inside the opening where it reaches the front trim), as ``(lowest,
+    highest)``; or why none does."""
     lowest, highest = -np.inf, np.inf
     for point in points:
         p_point = p_xy + point.lateral_m * closing_xy - point.back_m * across_xy
-        for normal, offset in walls:
+        for normal, offset in _walls_at(p_point[0] + point.radius_m, walls, front):
             room = offset - point.radius_m - float(normal @ p_point)
             along = float(normal @ closing_xy)
             if abs(along) < 1e-9:
@@ -123,20 +143,22 @@ def hand_shift_range(
 def place_fingers(
     p_xy: np.ndarray, closing_xy: np.ndarray, across_xy: np.ndarray, pad_half_extent_m: float,
     width_m: float, walls: Walls, margins: FingerMargins, hand_points: list[HandPoint],
+    front: FrontTrim | None = None,
 ) -> tuple[float, float] | str:
     """:func:`finger_placement` for an item ``width_m`` wide centered at ``p_xy``, with each
     finger's room to the walls on either side along ``closing_xy`` (a pad reaching
     ``pad_half_extent_m`` along ``across_xy``), the tool then shifted as little as keeps the
-    ``hand_points`` (palm, wrist) inside the walls; or why the hand does not fit."""
+    ``hand_points`` (palm, wrist) inside the walls; or why the hand does not fit. With
+    ``front``, what reaches the front trim stays inside the opening too."""
     limits = tuple(
-        max_inner_distance_m(p_xy, sign * closing_xy, across_xy, pad_half_extent_m, walls)
+        max_inner_distance_m(p_xy, sign * closing_xy, across_xy, pad_half_extent_m, walls, front)
         for sign in (1.0, -1.0)
     )
     placement = finger_placement(width_m / 2, limits, margins)
     if isinstance(placement, str):
         return placement
     opening, shift = placement
-    shifts = hand_shift_range(p_xy, closing_xy, across_xy, hand_points, walls)
+    shifts = hand_shift_range(p_xy, closing_xy, across_xy, hand_points, walls, front)
     if isinstance(shifts, str):
         return shifts
     shift = float(np.clip(shift, *shifts))

@@ -182,7 +182,7 @@ def _front_candidate(
     walls = frame.walls_2d(config.wall_clearance_m)
     placement = place_fingers(p_line[:2], closing_Bin[:2], approach_Bin[:2], FINGER_LENGTH_M / 2,
                               width, walls, finger_margins(grasp_config, config),
-                              _front_hand_points(pitch))
+                              _front_hand_points(pitch), frame.front_trim(config.wall_clearance_m))
     if isinstance(placement, str):
         return None, placement, 0, yaw_deg
     opening, shift = placement

@@ -16,7 +16,7 @@ from shelfpick.models.humanoid import (
     FINGER_PAD_WIDTH_M,
     PALM_SIZE_M,
 )
-from shelfpick.planning.finger_room import FingerMargins
+from shelfpick.planning.finger_room import FingerMargins, FrontTrim
 from shelfpick.planning.grasp import GraspConfig
 
 WRIST_RADIUS_M = 0.035  # the wrist yaw link's sphere (models/humanoid.py)
@@ -130,6 +130,14 @@ class BinFrame:
     half_m: np.ndarray
     lip_z_Bin: float
     opening_y_Bin: tuple[float, float]
+
+    def front_trim(self, clearance_m: float) -> FrontTrim:
+        """The opening's sides as half-planes, for what reaches past the bins' front plane."""
+        low, high = self.opening_y_Bin
+        return FrontTrim(float(self.half_m[0] - clearance_m), [
+            (np.array([0.0, 1.0]), high - clearance_m),
+            (np.array([0.0, -1.0]), -low - clearance_m),
+        ])
 
     def entry_y(self, wanted_y: float, hand_half_y: float, clearance_m: float) -> float | str:
         """The tool's y as the open hand passes the opening (nearest ``wanted_y``), or why the

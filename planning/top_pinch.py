@@ -117,7 +117,8 @@ def top_candidate(
     # The pads' footprint across the closing axis: their width, and (tilted) their length.
     pad_half_extent = FINGER_PAD_WIDTH_M / 2 * cos_t + FINGER_LENGTH_M / 2 * sin_t
     placement = place_fingers(center[:2], closing_Bin[:2], -lean_Bin[:2], pad_half_extent, width,
-                              walls, finger_margins(grasp_config, config), _hand_points(tilt_rad))
+                              walls, finger_margins(grasp_config, config), _hand_points(tilt_rad),
+                              frame.front_trim(config.wall_clearance_m))
     if isinstance(placement, str):
         return None, placement, 0
     opening, shift = placement

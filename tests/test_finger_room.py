@@ -7,6 +7,7 @@ import pytest
 from shelfpick.models.humanoid import FINGER_PAD_THICKNESS_M, FINGER_PAD_WIDTH_M
 from shelfpick.planning.finger_room import (
     FingerMargins,
+    FrontTrim,
     HandPoint,
     finger_placement,
     hand_shift_range,
@@ -112,3 +113,41 @@ def test_a_pitched_pad_on_a_flat_item_meets_its_whole_thin_side_or_a_sliver_of_i
     # The item's far end just reaching the fingertips: a sliver.
     sliver_m, _ = pad_contact_m(corners(0.082))
     assert sliver_m < 0.005
+
+
+# The bin of WALLS (x toward its opening) with its front plane at x = +0.20, and the walls 4 mm
+# nearer (the clearance); a flange narrows the opening's + side from 0.15 to 0.127.
+INNER = [(np.array([0.0, 1.0]), 0.146), (np.array([0.0, -1.0]), 0.146),
+         (np.array([-1.0, 0.0]), 0.196)]
+FRONT = FrontTrim(0.196, [(np.array([0.0, 1.0]), 0.123), (np.array([0.0, -1.0]), 0.146)])
+
+
+def test_a_finger_reaching_the_front_trim_stays_inside_the_opening():
+    # Deep in the bin the finger's back end (0.04 behind the tool) is far from the front.
+    deep = max_inner_distance_m(np.array([0.0, 0.0]), CLOSING, APPROACH, 0.04, INNER, FRONT)
+    assert deep == pytest.approx(0.146 - FINGER_PAD_THICKNESS_M)
+    # 1 cm short of the front plane the bin's wall still holds it; 2 mm short, the flange does.
+    clear = max_inner_distance_m(np.array([0.15, 0.0]), CLOSING, APPROACH, 0.04, INNER, FRONT)
+    assert clear == pytest.approx(0.146 - FINGER_PAD_THICKNESS_M)
+    shallow = max_inner_distance_m(np.array([0.158, 0.0]), CLOSING, APPROACH, 0.04, INNER, FRONT)
+    assert shallow == pytest.approx(0.123 - FINGER_PAD_THICKNESS_M)
+    # The - side has no flange: the same room there.
+    other = max_inner_distance_m(np.array([0.158, 0.0]), -CLOSING, APPROACH, 0.04, INNER, FRONT)
+    assert other == pytest.approx(0.146 - FINGER_PAD_THICKNESS_M)
+    # A 0.13 m item 50 mm right of the middle: its + finger fits deep, not by the flange.
+    args = (CLOSING, APPROACH, 0.04, 0.13, INNER, MARGINS, [])
+    assert not isinstance(place_fingers(np.array([0.10, 0.05]), *args, FRONT), str)
+    refusal = place_fingers(np.array([0.158, 0.05]), *args, FRONT)
+    assert isinstance(refusal, str) and "no room for a finger" in refusal and "+ side" in refusal
+    # Without the trim the same shallow grasp is laid out (where the IK then met the flange).
+    assert not isinstance(place_fingers(np.array([0.158, 0.05]), *args), str)
+
+
+def test_a_palm_corner_past_the_front_plane_stays_inside_the_opening():
+    palm = [HandPoint(lateral, 0.07) for lateral in (0.07, -0.07)]
+    low, high = hand_shift_range(np.array([0.10, 0.0]), CLOSING, APPROACH, palm, INNER, FRONT)
+    assert (low, high) == pytest.approx((-(0.146 - 0.07), 0.146 - 0.07))
+    # The tool at 0.15: the palm's corners at x = 0.22, past the front plane, between the flange
+    # on the + side and the wall on the - side.
+    low, high = hand_shift_range(np.array([0.15, 0.0]), CLOSING, APPROACH, palm, INNER, FRONT)
+    assert (low, high) == pytest.approx((-(0.146 - 0.07), 0.123 - 0.07))
