@@ -147,7 +147,9 @@ class ModelFitConfig:
     Attributes:
         yaw_step_deg: Spacing of the screened yaws (the refinement covers the gaps).
         refine_tilt: Also refine a tilt about the bin's two horizontal axes (leaning items).
-        num_refined: Screened hypotheses that are refined.
+        num_refined: Screened hypotheses that are refined, for a box's (3 rests times half a
+            turn of yaws); a shape with more (a composite's 6 rests times a full turn) refines
+            as large a share of its own.
         min_target_voxels: Fewer target voxels refuse the fit (``reason``).
         min_explained_fraction: A best fit explaining fewer target voxels is refused.
         max_bin_leave_voxels: A best fit leaving the bin by more is refused.
@@ -457,7 +459,9 @@ def _search(problem, primitive, lower, upper, num_target, config):
     min_steps = np.array([0.1 * voxel] * 3 + [math.radians(0.2)] * 3)
     refined = []
     give_up_cost = math.inf
-    for candidate in screened[: config.num_refined]:
+    box_hypotheses = 3 * math.ceil(180.0 / config.yaw_step_deg - 1e-9)
+    share = max(1.0, sum(len(yaws) for _, _, yaws in rests) / box_hypotheses)
+    for candidate in screened[: math.ceil(config.num_refined * share)]:
         active = search.active_dofs(kind, axis, candidate.up_axis, config.refine_tilt)
         known = tuple(c.theta for c in refined if np.array_equal(c.R_rest, candidate.R_rest))
         result = search.pattern_search(
