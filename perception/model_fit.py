@@ -27,9 +27,9 @@ dimension along x, shortest along z):
 
 Method (the cost and the search are in :mod:`shelfpick.perception.model_fit_search`): resting
 hypotheses (a box on each of its 3 face pairs, a composite on each of its 6 faces, a cylinder
-standing or lying, a sphere) times yaws
-every ``yaw_step_deg`` are screened on a subset of the evidence, the best few refined by a
-pattern search over position, yaw and a small tilt, the best polished on more of the evidence.
+standing or lying, a sphere) times yaws every ``yaw_step_deg`` are screened on a subset of the
+evidence, the best few refined by a pattern search over position, yaw and a small tilt, the best
+polished on more of the evidence.
 The uncertainty is each dof's profile of the cost (read as a negative log-likelihood), plus the
 spread of the hypotheses nearly as good, plus the voxel grid's quantization.
 
