@@ -459,8 +459,8 @@ def _search(problem, primitive, lower, upper, num_target, config):
     min_steps = np.array([0.1 * voxel] * 3 + [math.radians(0.2)] * 3)
     refined = []
     give_up_cost = math.inf
-    box_hypotheses = 3 * math.ceil(180.0 / config.yaw_step_deg - 1e-9)
-    share = max(1.0, sum(len(yaws) for _, _, yaws in rests) / box_hypotheses)
+    box_rests = search.rest_hypotheses(search.BOX, None, config.yaw_step_deg)
+    share = max(1.0, sum(len(y) for *_, y in rests) / sum(len(y) for *_, y in box_rests))
     for candidate in screened[: math.ceil(config.num_refined * share)]:
         active = search.active_dofs(kind, axis, candidate.up_axis, config.refine_tilt)
         known = tuple(c.theta for c in refined if np.array_equal(c.R_rest, candidate.R_rest))
