@@ -19,6 +19,9 @@ DROPPED_POINTS = -5
 STICKING_OUT_POINTS = -5
 STICKING_OUT_LIMIT_M = 0.01
 
+# The pick's failure reason when the robot felt the item slip out of its hand on the way.
+BELIEVED_DROPPED = "dropped"
+
 IN_TOTE = "tote"
 IN_BIN = "bin"
 OUTSIDE = "outside"
@@ -43,12 +46,14 @@ class ItemEnd:
         where: ``"tote"``, ``"bin"`` (any bin of the shelf) or ``"outside"`` (the floor, the
             robot, anywhere else).
         sticking_out_m: How far it reaches past its bin's front (0 when inside, or not in a bin).
+        bin: The bin it is in now (when ``where`` is ``"bin"``; "" otherwise).
     """
 
     item: str
     start_bin: str
     where: str
     sticking_out_m: float = 0.0
+    bin: str = ""
 
     def __post_init__(self):
         if self.where not in (IN_TOTE, IN_BIN, OUTSIDE):
@@ -116,17 +121,21 @@ def _penalty(end: ItemEnd, points: int, reason: str) -> dict:
 
 def apc_output(task: ApcTask, tries: list[TargetTry]) -> dict:
     """The challenge's output file from what the robot believes: each target it believes it
-    moved leaves its bin for the tote."""
+    moved leaves its bin for the tote, and each it felt slip out of its hand (``dropped``) leaves
+    its bin for neither."""
     contents = {name: list(items) for name, items in task.bin_contents.items()}
     tote = []
     for attempt in tries:
-        if attempt.failure_reason == "" and attempt.item in contents.get(attempt.bin, []):
+        if attempt.failure_reason in ("", BELIEVED_DROPPED) and attempt.item in contents.get(
+                attempt.bin, []):
             contents[attempt.bin].remove(attempt.item)
-            tote.append(attempt.item)
+            if attempt.failure_reason == "":
+                tote.append(attempt.item)
     return {"bin_contents": contents, "tote_contents": tote}
 
 
 __all__ = [
+    "BELIEVED_DROPPED",
     "DROPPED_POINTS",
     "IN_BIN",
     "IN_TOTE",

@@ -13,12 +13,24 @@ import json
 from pathlib import Path
 
 import numpy as np
+from pydrake.math import RigidTransform
 
 from shelfpick.models.catalog import item_names
-from shelfpick.models.shelf import BIN_NAMES
-from shelfpick.scenarios.schema import MAX_ITEMS_PER_BIN
+from shelfpick.models.scene import sample_drop_poses
+from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
+from shelfpick.scenarios.schema import (
+    MAX_ITEMS_PER_BIN,
+    ScenarioError,
+    bin_floor_allowance_m2,
+    check_bin_items,
+    item_footprint_m2,
+)
 
 GENERATED_ITEMS_PER_BIN: tuple[int, int] = (1, 8)
+# How many times the generator starts a bin's draw over before it gives up on that count.
+MAX_DRAWS_PER_BIN = 200
+# A drawn bin is kept when one of this many drop-pose draws places its items.
+DROP_CHECK_DRAWS = 5
 
 
 class TaskFileError(ValueError):
@@ -67,6 +79,10 @@ def _item_list(bin_name: str, items, source: str, known: set[str]) -> tuple[str,
     if len(items) > MAX_ITEMS_PER_BIN:
         raise TaskFileError(f"{source}: bin_contents.{bin_name} holds {len(items)} items, over "
                             f"a bin's capacity of {MAX_ITEMS_PER_BIN}")
+    try:
+        check_bin_items(bin_name, items)
+    except ScenarioError as error:
+        raise TaskFileError(f"{source}: {error}") from None
     return tuple(items)
 
 
@@ -135,14 +151,49 @@ def load_task(path: str | Path) -> ApcTask:
     return parse_task(data, str(path))
 
 
-def generate_task(rng: np.random.Generator) -> ApcTask:
-    """Draws a task as the challenge did: every bin holds 1 to 8 distinct items, one of them the
-    bin's target."""
+def _draw_bin_items(rng: np.random.Generator, bin_name: str, count: int) -> tuple[str, ...]:
+    """``count`` distinct items that fit ``bin_name`` together: each drawn among the items whose
+    footprint fits the floor still free (the draw starts over when none does)."""
     names = item_names()
+    footprints = np.array([item_footprint_m2(name) for name in names])
+    allowance = bin_floor_allowance_m2(bin_name)
+    for _ in range(MAX_DRAWS_PER_BIN):
+        chosen: list[int] = []
+        for _ in range(count):
+            free = allowance - footprints[chosen].sum()
+            candidates = [k for k in range(len(names)) if k not in chosen and footprints[k] <= free]
+            if not candidates:
+                break
+            chosen.append(int(rng.choice(candidates)))
+        if len(chosen) == count:
+            items = tuple(names[k] for k in chosen)
+            check_bin_items(bin_name, list(items))
+            if _droppable(bin_name, items):
+                return items
+    raise ValueError(f"no draw of {count} items fits {bin_name} in {MAX_DRAWS_PER_BIN} tries")
+
+
+def _droppable(bin_name: str, items: tuple[str, ...]) -> bool:
+    """Whether the items can be put at drop poses in the bin (side by side, or stacked on flat
+    tops) by some of a few fixed draws."""
+    box_W = bin_inner_box_W(bin_name, RigidTransform())
+    for attempt in range(DROP_CHECK_DRAWS):
+        try:
+            sample_drop_poses(np.random.default_rng(attempt), box_W, list(items))
+        except ValueError:
+            continue
+        return True
+    return False
+
+
+def generate_task(rng: np.random.Generator) -> ApcTask:
+    """Draws a task as the challenge did: every bin holds 1 to 8 distinct items that fit it
+    together (their footprints within the floor's share a scenario allows, and some draw of
+    drop poses places them), one of them the bin's target."""
     contents, order = {}, []
     for bin_name in BIN_NAMES:
         count = int(rng.integers(GENERATED_ITEMS_PER_BIN[0], GENERATED_ITEMS_PER_BIN[1] + 1))
-        items = tuple(names[k] for k in rng.choice(len(names), size=count, replace=False))
+        items = _draw_bin_items(rng, bin_name, count)
         contents[bin_name] = items
         order.append(WorkOrderEntry(bin=bin_name, item=items[int(rng.integers(count))]))
     return ApcTask(bin_contents=contents, work_order=tuple(order))

@@ -106,8 +106,8 @@ SUBCOMMANDS: list[Subcommand] = [
     ),
     Subcommand(
         name="order",
-        help="APC 2016 pick-task files: --generate N random ones, or check TASK.json and plan "
-        "the order of its targets (plan.json)",
+        help="APC 2016 pick tasks: --generate N random task files, or pick TASK.json's work "
+        "order in one simulation and score it (score.json, apc_output.json)",
         module="shelfpick.scenarios.order_cli",
         add_arguments="add_order_arguments",
         handler="order_command",

@@ -278,7 +278,8 @@ class PickOutcome:
 
 
 def pick_outcome(
-    station, plant_context, target: str, place: OrderedPlace, p_WTarget_before=None
+    station, plant_context, target: str, place: OrderedPlace, p_WTarget_before=None,
+    ignored_items: frozenset[str] = frozenset(),
 ) -> PickOutcome:
     """Judges the pick from the plant (measurement only).
 
@@ -306,7 +307,7 @@ def pick_outcome(
     bins = [bin_inner_box_W(b, station.X_WShelf) for b in BIN_NAMES]
     left = []
     for name in station.items:
-        if name == target:
+        if name == target or name in ignored_items:
             continue
         p = plant.EvalBodyPoseInWorld(plant_context, station.item_body(name)).translation()
         if not any(bool(box.contains(p[None, :], margin_m=-0.03)[0]) for box in bins):
@@ -350,10 +351,14 @@ class PickMeasurer:
         target: The target's instance name in the station.
         place: The ordered place.
         clip_box_W: The target bin's true inner box (the baseline's clip box).
+        ignored_items: Items the outcome does not count as having left the shelf
+            (:func:`pick_outcome`).
     """
 
-    def __init__(self, systems, target: str, place: OrderedPlace, clip_box_W):
+    def __init__(self, systems, target: str, place: OrderedPlace, clip_box_W,
+                 ignored_items: frozenset[str] = frozenset()):
         self._systems = systems
+        self._ignored_items = frozenset(ignored_items)
         self._target = target
         self._place = place
         self._clip_box_W = clip_box_W
@@ -420,7 +425,7 @@ class PickMeasurer:
         station = self._systems.station
         return pick_outcome(
             station, station.plant_context(context), self._target, self._place,
-            before[-1] if before else None,
+            before[-1] if before else None, self._ignored_items,
         )
 
     def best_baseline(self, shell: bool = False) -> dict:

@@ -163,11 +163,69 @@ def _fmt(value, scale: float = 1.0) -> str:
     return "n/a" if value is None else f"{value * scale:.3f}"
 
 
+@dataclasses.dataclass(frozen=True)
+class WorldStart:
+    """Where a pick's world starts when it goes on from an earlier one (a work order's next
+    target): the whole plant's state, as the earlier pick left it, and the sim time.
+
+    Attributes:
+        plant_state: The plant's ``[q; v]`` (every body: the robot, the shelf's items, the tote's).
+        time_s: The simulated time to go on from.
+    """
+
+    plant_state: np.ndarray
+    time_s: float
+
+
+@dataclasses.dataclass
+class PickRun:
+    """A finished pick: its ``result.json`` content and the diagram's last state.
+
+    Attributes:
+        result: The ``result.json`` content.
+        systems: The pick's diagram and handles into it.
+        simulator: Its simulator, stopped where the run stopped.
+    """
+
+    result: dict
+    systems: PickSystems
+    simulator: Simulator
+
+    @property
+    def context(self):
+        """The diagram's root context where the run stopped."""
+        return self.simulator.get_context()
+
+    def world_end(self) -> WorldStart:
+        """The plant's state and the time where this pick stopped, for the next to go on from."""
+        plant_context = self.systems.station.plant_context(self.context)
+        return WorldStart(
+            np.array(self.systems.station.plant.GetPositionsAndVelocities(plant_context)),
+            float(self.context.get_time()),
+        )
+
+
 def run(*, scenario: Scenario, options: PickOptions) -> dict:
     """Runs the pick of ``scenario`` end to end, measures it and writes the outputs.
 
     Returns:
         The ``result.json`` content.
+    """
+    return run_pick(scenario=scenario, options=options).result
+
+
+def run_pick(
+    *, scenario: Scenario, options: PickOptions, start: WorldStart | None = None,
+    ignored_items: frozenset[str] = frozenset(),
+) -> PickRun:
+    """:func:`run`, optionally going on from an earlier pick's world, keeping the diagram.
+
+    Args:
+        scenario: The scenario (with ``start``, its bin contents must be the earlier pick's).
+        options: How it runs; ``max_sim_time_s`` is the sim time it stops at.
+        start: The world to go on from (None: the scenario's initial state at time 0).
+        ignored_items: Item instance names the outcome does not count as having left the shelf
+            (those an earlier pick already moved).
     """
     wall_start = time.perf_counter()
     scenario = with_look_around_mode(scenario, options.look_around_mode)
@@ -187,9 +245,12 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
         station.item_instance_name(scenario.target.item, scenario.target.bin),
         scenario.ordered_place,
         true_target_bin_box(scenario),
+        ignored_items=ignored_items,
     )
     simulator = Simulator(systems.diagram)
     simulator.set_target_realtime_rate(0.0)
+    if start is not None:
+        _go_on_from(simulator, station, start)
     recording = station.meshcat_visualizer is not None and scenario.visualization.record_html
     if recording:
         station.meshcat_visualizer.StartRecording(set_transforms_while_recording=False)
@@ -214,7 +275,22 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
     if writer.errors:
         result["output_errors"] = writer.errors
     writer.write_json("result.json", result)
-    return result
+    return PickRun(result, systems, simulator)
+
+
+def _go_on_from(simulator: Simulator, station, start: WorldStart) -> None:
+    """Puts the earlier pick's world into the new diagram's context (before it initializes)."""
+    context = simulator.get_mutable_context()
+    plant = station.plant
+    state = np.asarray(start.plant_state, dtype=float)
+    expected = plant.num_positions() + plant.num_velocities()
+    if state.shape != (expected,):
+        raise ValueError(
+            f"the world to go on from has {state.shape} plant states; this scenario's plant has "
+            f"{expected}: its bin contents must be the earlier pick's"
+        )
+    context.SetTime(start.time_s)
+    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context), state)
 
 
 def _simulate(simulator: Simulator, measurer: PickMeasurer, sleeper: ItemSleeper,

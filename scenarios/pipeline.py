@@ -149,6 +149,7 @@ def make_controller(scenario: Scenario) -> PickingController:
         look_around=scenario.look_around,
         target_label=scenario.target_label,
         camera_intrinsics=camera_intrinsics_for(scenario),
+        stance=scenario.robot,
     )
 
 

@@ -348,6 +348,31 @@ def _unknown_bin_message(field: str, bin_name: str, bin_names: tuple[str, ...]) 
     return f"{field}: unknown bin {bin_name!r} (bins are {', '.join(bin_names)}){hint}"
 
 
+def item_footprint_m2(item_name: str) -> float:
+    """The floor an item covers lying on its largest face (what a bin's floor check counts)."""
+    dims_m = np.sort(np.asarray(item_by_name(item_name).dims_m))[::-1]
+    return float(dims_m[0] * dims_m[1])
+
+
+def bin_floor_allowance_m2(bin_name: str) -> float:
+    """How much of ``bin_name``'s floor its items' footprints may cover together."""
+    size_m = np.asarray(bin_inner_box(bin_name).size_m, dtype=float)
+    return MAX_FLOOR_FILL_FRACTION * float(size_m[0] * size_m[1])
+
+
+def check_bin_items(bin_name: str, item_names: list[str]) -> None:
+    """Checks that the named items fit ``bin_name`` together (as a scenario's bin contents are
+    checked: how many, each one's size, their footprints on the floor).
+
+    Raises:
+        ScenarioError: naming the bin and what does not fit.
+    """
+    if bin_name not in BIN_NAMES:
+        raise ScenarioError(_unknown_bin_message(f"bin_contents.{bin_name}", bin_name, BIN_NAMES))
+    placements = [ItemPlacement(name=name) for name in item_names]
+    _check_bin_contents(bin_name, placements, bin_inner_box(bin_name))
+
+
 def _check_bin_contents(bin_name: str, placements: list[ItemPlacement], bin_box) -> None:
     field = f"bin_contents.{bin_name}"
     if len(placements) > MAX_ITEMS_PER_BIN:
@@ -369,7 +394,7 @@ def _check_bin_contents(bin_name: str, placements: list[ItemPlacement], bin_box)
                 f"{item_field}.name: item {placement.name!r} of size {dims_m.tolist()} m does not "
                 f"fit in {bin_name} of inner size {bin_size_m.round(3).tolist()} m"
             )
-        footprint_m2 += float(dims_m[0] * dims_m[1])
+        footprint_m2 += item_footprint_m2(placement.name)
         if placement.X_BinItem is not None:
             X_BinItem = _check_transform(f"{item_field}.X_BinItem", placement.X_BinItem)
             p_BinItem = X_BinItem.translation()

@@ -97,6 +97,8 @@ class PickMemory:
             look-around (a declutter move starts another); ``look_search_queue`` the fixed views
             left to search while the target is not found (None before the search).
         declutter_moves: Each declutter move: the item moved, where to, and how it went.
+        walked_to_stance_from: The base's ``[x, y, yaw]`` when the pick began away from its
+            stance and walked back to it (a work order's later picks); None when it began there.
         relooks_used: How many times the robot looked around again after a failed grasp whose
             hand touched the bin's contents; ``relook_pending`` says it will, once it has backed
             out.
@@ -131,6 +133,7 @@ class PickMemory:
     replan_after_s: float = float("-inf")
     carry_slip_detail: str = ""
     q_standing: np.ndarray | None = None
+    walked_to_stance_from: list[float] | None = None
     look_decisions: list[dict] = dataclasses.field(default_factory=list)
     look_estimates: list[np.ndarray | None] = dataclasses.field(default_factory=list)
     look_stop_reason: str = ""

@@ -58,9 +58,10 @@ from shelfpick.models.humanoid import (
     SQUAT_JOINT,
     actuated_position_indices,
     add_humanoid,
+    nominal_positions,
     positions_from_joint_values,
 )
-from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.models.scene_config import OrderedPlace, RobotStance
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.planning.grasp_candidates import TargetBox
 from shelfpick.planning.look_around import (
@@ -103,6 +104,9 @@ from shelfpick.systems.pick_memory import (
 )
 
 _FINGERS = {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}
+# A pick that starts with some joint but the fingers (m or rad) farther than this from the
+# stance's nominal posture walks back to it first.
+AWAY_FROM_STANCE_TOLERANCE = 0.01
 
 
 class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandlers, LeafSystem):
@@ -118,6 +122,9 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
             order, limits); a humanoid-only plant is built when omitted.
         target_label: The target's class id (the active look-around weighs the map by it).
         camera_intrinsics: The head camera's intrinsics (the active look-around casts its rays).
+        stance: Where the robot stands to pick. A pick that starts away from the stance's
+            nominal posture (a work order's earlier pick left it facing the tote) walks back to
+            it on the way to the first localization view; None starts from where it is.
 
     Raises:
         ValueError: for an unknown bin or a bad config, naming the field and the value, or an
@@ -128,6 +135,7 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         self, config: PickingControllerConfig, *, target_bin: str, ordered_place: OrderedPlace,
         look_around: LookAroundConfig | None, plant: MultibodyPlant | None = None,
         target_label: int | None = None, camera_intrinsics=None,
+        stance: RobotStance | None = None,
     ):
         super().__init__()
         config.validate()
@@ -161,6 +169,9 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         self._humanoid = plant.GetModelInstanceByName("humanoid")
         self._num_q = plant.num_positions(self._humanoid)
         self._velocity_limits = velocity_limits_of(plant, self._humanoid)
+        self._q_stance = None if stance is None else nominal_positions(
+            plant, self._humanoid, base_xy_yaw=stance.base_xy_yaw()
+        )
         self._index = {
             plant.get_joint(j).name(): k for k, j in enumerate(self._instance_joint_indices())
         }
@@ -170,6 +181,9 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         self._fingers = {
             arm: tuple(self._index[name] for name in joints) for arm, joints in _FINGERS.items()
         }
+        fingers = {index for indices in self._fingers.values() for index in indices}
+        # The joints but the fingers': how far the robot is from its stance.
+        self._body_indices = [k for k in range(self._num_q) if k not in fingers]
         self._fk_context = plant.CreateDefaultContext()
         self._tool_frames = {
             arm: plant.GetFrameByName(frame, self._humanoid) for arm, frame in TOOL_FRAMES.items()
@@ -298,12 +312,19 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
         memory.trajectory = self._trajectory(t, [q, q])
         memory.phase_start_s = t
         if self._config.localize_shelf:
+            q_from = q
+            away = self._q_stance is not None and np.max(np.abs(
+                (q - self._q_stance)[self._body_indices])) > AWAY_FROM_STANCE_TOLERANCE
+            if away:
+                q_from = self._q_stance
+                base = q[list(self._base_indices)]
+                memory.walked_to_stance_from = [round(float(x), 4) for x in base]
             with stage("ik_planning"):
                 memory.views = localization_viewpoints(
-                    self._plant, self._humanoid, q, self._config.X_WShelf_prior,
+                    self._plant, self._humanoid, q_from, self._config.X_WShelf_prior,
                     self._config.localization_views,
                 )
-            self._start_view(memory, t, 0)
+            self._start_view(memory, t, 0, q_from)
         else:
             memory.X_WShelf = self._X_WShelf_port.Eval(context)
             self._enter_look_around(context, memory, t)
@@ -326,14 +347,17 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
 
     # ---- views -------------------------------------------------------------------------------
 
-    def _start_view(self, memory: PickMemory, t: float, index: int) -> None:
+    def _start_view(self, memory: PickMemory, t: float, index: int,
+                    q_from: np.ndarray | None = None) -> None:
+        """Moves to view ``index``: its joints set on ``q_from`` (default: the posture now)."""
         q_now, _ = self._commanded_q(memory, t)
         memory.view_index = index
         memory.status_checked = False
         memory.view_phase = ViewPhase.MOVE
         memory.phase_start_s = t
         q_view = positions_from_joint_values(
-            self._plant, self._humanoid, memory.views[index].joint_values(), q_now
+            self._plant, self._humanoid, memory.views[index].joint_values(),
+            q_now if q_from is None else q_from,
         )
         memory.trajectory = self._trajectory(t, [q_now, q_view])
 

@@ -121,7 +121,11 @@ def test_the_output_file_is_what_the_robot_believes():
     output = apc_output(task, tries)
     assert output["tote_contents"] == [BALL]
     assert output["bin_contents"]["bin_H"] == [CUP, BOOK]
-    assert output["bin_contents"]["bin_K"] == [CUP]
+    # The robot felt the cup slip out on the way: it is in neither its bin nor the tote.
+    assert output["bin_contents"]["bin_K"] == []
+    # A target it failed to grasp stays in its bin.
+    kept = apc_output(task, [TargetTry("bin_K", CUP, 20.0, "grasp_failed")])
+    assert kept["bin_contents"]["bin_K"] == [CUP] and kept["tote_contents"] == []
 
 
 def test_the_order_picks_the_most_expected_points_per_second_first():
@@ -145,7 +149,7 @@ def test_the_order_picks_the_most_expected_points_per_second_first():
 def test_the_order_command_generates_and_plans(tmp_path, capsys):
     assert main(["order", "--generate", "2", "--seed", "3", "--out", str(tmp_path)]) == 0
     out = tmp_path / "plan"
-    assert main(["order", str(tmp_path / "task_000.json"), "--out", str(out)]) == 0
+    assert main(["order", str(tmp_path / "task_000.json"), "--out", str(out), "--plan-only"]) == 0
     plan = json.loads((out / "plan.json").read_text())
     assert len(plan["order"]) == 12
     assert {t["item"] for t in plan["order"]} <= set(item_names())

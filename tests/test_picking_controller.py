@@ -12,6 +12,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from shelfpick.models.humanoid import (
+    BASE_JOINTS,
     CAMERA_FRAME,
     LEFT_FINGER_JOINTS,
     RIGHT_FINGER_JOINTS,
@@ -19,7 +20,7 @@ from shelfpick.models.humanoid import (
     nominal_positions,
     positions_from_joint_values,
 )
-from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.models.scene_config import OrderedPlace, RobotStance
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.perception.camera_model import CameraIntrinsics
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
@@ -522,3 +523,32 @@ def test_an_item_lying_on_the_target_is_moved_off_it_before_the_target_is_planne
     memory = alone.advance_until({PickMode.APPROACH, PickMode.FAILED}, 60.0)
     assert len(memory.declutter_moves) == 1 and memory.declutter_moves[0]["outcome"] in (
         "moved", "empty_grip")
+
+
+def test_a_pick_that_starts_away_from_its_stance_walks_back_to_it_first():
+    config = PickingControllerConfig(
+        localization_views=LocalizationViewsConfig(
+            standing_heights_lowered_m=[0.1], head_pitch_offsets_deg=[-9.0]
+        ),
+        capture_s=0.1,
+    )
+    status = types.SimpleNamespace(source="frame")
+    stance = RobotStance(base_x_m=STANCE[0], base_y_m=STANCE[1], base_yaw_deg=180.0)
+    look_around = LookAroundConfig(settle_before_view_s=0.1)
+    alone = Alone(config, status=status, look_around=look_around, stance=stance)
+    base = [alone.plant.GetJointByName(name).position_start() for name in BASE_JOINTS]
+    # Where a work order's earlier pick left it: stepped back from the tote and facing it.
+    alone.q[base] = [1.5, -0.3, np.pi / 2]
+    alone._fix_state()
+    alone.simulator.Initialize()
+    memory = alone.controller.memory(alone.context)
+    np.testing.assert_allclose(memory.walked_to_stance_from, [1.5, -0.3, np.pi / 2], atol=1e-4)
+    q_view = memory.trajectory.value(memory.trajectory.end_time()).ravel()
+    np.testing.assert_allclose(q_view[base], STANCE, atol=1e-9)
+    memory = alone.advance_until({PickMode.LOOK_AROUND, PickMode.FAILED}, 30.0)
+    assert memory.mode == PickMode.LOOK_AROUND
+    np.testing.assert_allclose(alone.q[base], STANCE, atol=1e-6)
+    # A pick that starts at its stance (the first of an order) does not walk.
+    home = Alone(config, status=status, look_around=look_around, stance=stance)
+    home.simulator.Initialize()
+    assert home.controller.memory(home.context).walked_to_stance_from is None

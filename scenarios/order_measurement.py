@@ -1,0 +1,102 @@
+"""Where every item of a work order ended, from the plant's truth (measurement only).
+
+:func:`item_ends` classifies each item of the station as in the tote, in a bin (and how far it
+sticks out of that bin's front), or outside both (dropped); :func:`plant_output` writes the same
+in the challenge's output format, so :func:`output_mismatches` can check the output file the
+robot wrote from what it believes against what the plant holds.
+"""
+
+import collections
+
+import numpy as np
+
+from shelfpick.models.items import item_half_extents_m
+from shelfpick.models.scene_config import OrderedPlace
+from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
+from shelfpick.scenarios.apc_score import IN_BIN, IN_TOTE, OUTSIDE, ItemEnd
+from shelfpick.scenarios.apc_task import ApcTask
+
+# An item's center inside a bin's free box grown by this counts as in the bin (as a pick's
+# outcome judges the other items: one lying on the bin's lip is still in it).
+IN_BIN_MARGIN_M = 0.03
+# Above the tote's rim an item still counts as in it up to this height (it may lean on the rim).
+TOTE_RIM_ALLOWANCE_M = 0.05
+
+_CORNER_SIGNS = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+
+
+def inside_tote(p_W: np.ndarray, place: OrderedPlace) -> bool:
+    """Whether the point ``p_W`` lies in the tote's inner box (up to a little above its rim)."""
+    p_bottom = np.asarray(place.p_WToteBottom_m, dtype=float)
+    inner_half_xy = np.asarray(place.size_m[:2], dtype=float) / 2 - place.wall_thickness_m
+    return bool(
+        np.all(np.abs(np.asarray(p_W[:2]) - p_bottom[:2]) <= inner_half_xy)
+        and p_bottom[2] - 0.02 <= p_W[2] <= p_bottom[2] + place.size_m[2] + TOTE_RIM_ALLOWANCE_M
+    )
+
+
+def item_end(station, plant_context, instance_name: str, place: OrderedPlace) -> ItemEnd:
+    """Where one item of the station is now: tote, bin (with how far its box sticks out of the
+    bin's front) or outside."""
+    X_WItem = station.plant.EvalBodyPoseInWorld(plant_context, station.item_body(instance_name))
+    p_W = X_WItem.translation()
+    item, start_bin = station.item_names[instance_name], station.item_bins[instance_name]
+    if inside_tote(p_W, place):
+        return ItemEnd(item, start_bin, IN_TOTE)
+    for bin_name in BIN_NAMES:
+        box = bin_inner_box_W(bin_name, station.X_WShelf)
+        if not box.contains(p_W[None, :], margin_m=-IN_BIN_MARGIN_M)[0]:
+            continue
+        corners_W = X_WItem.multiply((_CORNER_SIGNS * item_half_extents_m(item)).T).T
+        corners_Bin = box.X_ShelfBin.inverse().multiply(corners_W.T).T
+        # The bin frame's +x points out of the picking face, whose plane is at +half depth.
+        sticking_out = float(max(0.0, corners_Bin[:, 0].max() - box.half_size_m[0]))
+        return ItemEnd(item, start_bin, IN_BIN, sticking_out, bin_name)
+    return ItemEnd(item, start_bin, OUTSIDE)
+
+
+def item_ends(station, plant_context, place: OrderedPlace) -> dict[str, ItemEnd]:
+    """Instance name -> where it is now, for every item of the station."""
+    return {name: item_end(station, plant_context, name, place) for name in station.items}
+
+
+def plant_output(task: ApcTask, ends: dict[str, ItemEnd]) -> dict:
+    """The challenge's output file as the plant holds it: each bin's items and the tote's."""
+    contents: dict[str, list[str]] = {name: [] for name in task.bin_contents}
+    tote = []
+    for end in ends.values():
+        if end.where == IN_TOTE:
+            tote.append(end.item)
+        elif end.where == IN_BIN:
+            contents.setdefault(end.bin, []).append(end.item)
+    return {"bin_contents": contents, "tote_contents": tote}
+
+
+def output_mismatches(believed: dict, truth: dict) -> list[str]:
+    """Where the output file the robot wrote differs from the plant's (empty when it matches):
+    the tote's and each bin's items compared as multisets."""
+    mismatches = []
+    places = [("tote_contents", believed["tote_contents"], truth["tote_contents"])]
+    for name in sorted(set(believed["bin_contents"]) | set(truth["bin_contents"])):
+        places.append((name, believed["bin_contents"].get(name, []),
+                       truth["bin_contents"].get(name, [])))
+    for name, said, held in places:
+        said_count, held_count = collections.Counter(said), collections.Counter(held)
+        if said_count != held_count:
+            missing = sorted((said_count - held_count).elements())
+            extra = sorted((held_count - said_count).elements())
+            mismatches.append(
+                f"{name}: the output lists {missing} that the plant does not hold there, and "
+                f"omits {extra} that it does"
+            )
+    return mismatches
+
+
+__all__ = [
+    "IN_BIN_MARGIN_M",
+    "inside_tote",
+    "item_end",
+    "item_ends",
+    "output_mismatches",
+    "plant_output",
+]
