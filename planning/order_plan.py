@@ -30,7 +30,7 @@ class OrderPlanConfig:
         time_per_item_s: Extra time per other item in the bin (more views, a declutter move).
     """
 
-    row_success: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.3, 0.4, 0.4])
+    row_success: list[float] = dataclasses.field(default_factory=lambda: [0.15, 0.3, 0.4, 0.4])
     success_lost_per_item: float = 0.03
     min_success: float = 0.05
     pick_time_s: float = 45.0

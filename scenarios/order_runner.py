@@ -7,8 +7,10 @@ picks the targets in it. Each target is one pick diagram
 left: the whole plant's state (the robot where it stood after its place check, the items where
 they lie, those already in the tote) and the sim time. The robot walks back to its stance
 (:class:`shelfpick.systems.picking_controller.PickingController`'s ``stance``), localizes the
-shelf again and looks into the next bin; its map is that pick's own. The order stops at the time
-limit, in sim time; a target of a row the robot cannot serve is not tried.
+shelf again and looks into the next bin. A bin's map survives the picks of other bins: a
+target tried again later (its first try failed before the hand went in) fuses into the map of
+its first try. The order stops at the time limit, in sim time; a target of a row the robot
+cannot serve (chance 0 in the planner's priors) is not tried.
 
 The run writes, in its output folder: one folder per tried target (the pick's own outputs),
 ``apc_output.json`` (the challenge's output file, from what the robot believes it did),
@@ -27,7 +29,8 @@ from pydrake.math import RigidTransform
 
 from shelfpick.models.scene import sample_drop_poses
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
-from shelfpick.planning.order_plan import OrderPlanConfig, PlannedTarget, plan_order
+from shelfpick.planning.look_around import LOOK_AROUND_MODES
+from shelfpick.planning.order_plan import OrderPlanConfig, PlannedTarget, plan_order, row_of
 from shelfpick.scenarios.apc_score import (
     IN_BIN,
     TargetTry,
@@ -59,6 +62,9 @@ MAX_DROP_SEEDS = 100
 # A target whose pick failed so, its item still in its bin, is tried again while time is left.
 RETRIED_FAILURES = ("target_not_found", "grasp_failed", "reach_infeasible", "timed_out",
                     "shelf_not_found")
+# A try that failed so never put the hand into the bin: its map still shows the bin as it is,
+# and the retry fuses into it.
+MAP_KEPT_FAILURES = ("target_not_found", "reach_infeasible")
 # Sim time the items get to fall and settle in the benchmark's scenes.
 ORDER_SETTLE_TIME_S = 1.5
 
@@ -78,6 +84,11 @@ class OrderOptions:
         use_meshcat: Record each pick in Meshcat (``meshcat.html`` per target; slower).
         show_progress: Show each pick's progress.
         fcn_threads: torch threads of the FCN.
+        look_around_by_row: The look-around of a target's first try, per shelf row from the
+            top (A-C) down: the top row's floors are level with the camera, where the paper's
+            fixed views graze the bin; the active look-around chooses views into it.
+        retry_look_around: The look-around of a target's second try (``active``: views chosen
+            on the first try's map, when it is kept; ``fixed``: the paper's views again).
         plan: The order planner's priors.
     """
 
@@ -91,6 +102,9 @@ class OrderOptions:
     use_meshcat: bool = False
     show_progress: bool = True
     fcn_threads: int = 2
+    look_around_by_row: list[str] = dataclasses.field(
+        default_factory=lambda: ["active", "fixed", "fixed", "fixed"])
+    retry_look_around: str = "active"
     plan: OrderPlanConfig = dataclasses.field(default_factory=OrderPlanConfig)
 
     def validate(self) -> None:
@@ -102,6 +116,13 @@ class OrderOptions:
         if self.min_target_s > self.max_target_s:
             raise ValueError(f"min_target_s ({self.min_target_s}) must be <= max_target_s "
                              f"({self.max_target_s})")
+        if len(self.look_around_by_row) != 4 or any(
+                mode not in LOOK_AROUND_MODES for mode in self.look_around_by_row):
+            raise ValueError(f"look_around_by_row must be 4 of {', '.join(LOOK_AROUND_MODES)} "
+                             f"(rows A-C to J-L), got {self.look_around_by_row!r}")
+        if self.retry_look_around not in LOOK_AROUND_MODES:
+            raise ValueError(f"retry_look_around must be one of {', '.join(LOOK_AROUND_MODES)}, "
+                             f"got {self.retry_look_around!r}")
         if self.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {self.seed!r}")
         self.plan.validate("OrderOptions.plan")
@@ -178,6 +199,7 @@ class _TargetRecord:
     order_index: int
     planned: PlannedTarget
     retry_of: int | None = None
+    initial_map: bool = False
     start_s: float | None = None
     try_: TargetTry | None = None
     result: dict | None = None
@@ -191,6 +213,8 @@ class _TargetRecord:
             "item": self.planned.item,
             "planned": self.planned.record(),
             "retry_of": self.retry_of,
+            "map_from_earlier_try": self.initial_map,
+            "look_around_mode": result.get("look_around", {}).get("mode"),
             "start_s": None if self.start_s is None else round(self.start_s, 2),
             "time_s": None if self.start_s is None else round(self.try_.time_s, 2),
             "believed_failure_reason": None if self.try_ is None else self.try_.failure_reason,
@@ -232,6 +256,8 @@ class _OrderWorld:
     start: WorldStart | None = None
     last: PickRun | None = None
     ends: dict = dataclasses.field(default_factory=dict)
+    # Bin -> its map from a try whose hand never went in (what the retry fuses into).
+    maps: dict = dataclasses.field(default_factory=dict)
 
     @property
     def now_s(self) -> float:
@@ -259,12 +285,23 @@ def _try_target(task: ApcTask, options: OrderOptions, record: _TargetRecord,
     folder = Path(options.output_dir) / f"{record.order_index:02d}_{planned.bin}_{planned.item}"
     now = world.now_s
     stop_s = min(now + options.max_target_s, options.time_limit_s)
-    run = run_pick(scenario=scenario, options=_pick_options(options, folder, stop_s, task_file),
-                   start=world.start, ignored_items=_off_shelf(world.ends))
+    pick_options = _pick_options(options, folder, stop_s, task_file)
+    pick_options.look_around_mode = options.look_around_by_row[row_of(planned.bin)]
+    initial_map = None
+    if record.retry_of is not None:
+        pick_options.look_around_mode = options.retry_look_around
+        initial_map = world.maps.get(planned.bin)
+    run = run_pick(scenario=scenario, options=pick_options, start=world.start,
+                   ignored_items=_off_shelf(world.ends), initial_map=initial_map)
     world.last, world.start = run, run.world_end()
+    if run.result["failure_reason"] in MAP_KEPT_FAILURES:
+        world.maps[planned.bin] = run.label_map()
+    else:
+        world.maps.pop(planned.bin, None)
     station = run.systems.station
     world.ends = item_ends(station, station.plant_context(run.context), scenario.ordered_place)
     record.start_s, record.result, record.folder = now, run.result, folder.name
+    record.initial_map = initial_map is not None
     record.result["walked_to_stance_from"] = _walked_from(run)
     record.try_ = TargetTry(planned.bin, planned.item, world.now_s - now,
                             _believed_failure(run.result))
@@ -274,7 +311,9 @@ def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict
     """Picks ``task``'s work order in one world and scores it (see the module docstring).
 
     The targets go in the planned order; while time is left, the targets whose pick failed in a
-    way that left them in their bin (``RETRIED_FAILURES``) are tried once more, in the same order.
+    way that left them in their bin (``RETRIED_FAILURES``) are tried once more, in the same order,
+    with ``retry_look_around``; a first try that never put its hand into the bin
+    (``MAP_KEPT_FAILURES``) hands its map to the second, which fuses into it.
 
     Returns:
         ``score.json``'s content.
@@ -374,6 +413,7 @@ __all__ = [
     "NOT_SERVABLE",
     "NOT_TRIED",
     "OrderOptions",
+    "MAP_KEPT_FAILURES",
     "RETRIED_FAILURES",
     "WORLD_LOST",
     "drop_poses",

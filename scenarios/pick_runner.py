@@ -196,6 +196,11 @@ class PickRun:
         """The diagram's root context where the run stopped."""
         return self.simulator.get_context()
 
+    def label_map(self):
+        """The fusion's label map where the run stopped (None when nothing was fused)."""
+        fusion = self.systems.perception.fusion
+        return fusion.GetOutputPort("map").Eval(fusion.GetMyContextFromRoot(self.context))
+
     def world_end(self) -> WorldStart:
         """The plant's state and the time where this pick stopped, for the next to go on from."""
         plant_context = self.systems.station.plant_context(self.context)
@@ -216,7 +221,7 @@ def run(*, scenario: Scenario, options: PickOptions) -> dict:
 
 def run_pick(
     *, scenario: Scenario, options: PickOptions, start: WorldStart | None = None,
-    ignored_items: frozenset[str] = frozenset(),
+    ignored_items: frozenset[str] = frozenset(), initial_map=None,
 ) -> PickRun:
     """:func:`run`, optionally going on from an earlier pick's world, keeping the diagram.
 
@@ -226,6 +231,8 @@ def run_pick(
         start: The world to go on from (None: the scenario's initial state at time 0).
         ignored_items: Item instance names the outcome does not count as having left the shelf
             (those an earlier pick already moved).
+        initial_map: A label map of the target's bin to fuse into (an earlier try's), instead
+            of starting from nothing.
     """
     wall_start = time.perf_counter()
     scenario = with_look_around_mode(scenario, options.look_around_mode)
@@ -251,6 +258,10 @@ def run_pick(
     simulator.set_target_realtime_rate(0.0)
     if start is not None:
         _go_on_from(simulator, station, start)
+    if initial_map is not None:
+        fusion = systems.perception.fusion
+        fusion.set_initial_map(fusion.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
+                               initial_map)
     recording = station.meshcat_visualizer is not None and scenario.visualization.record_html
     if recording:
         station.meshcat_visualizer.StartRecording(set_transforms_while_recording=False)

@@ -244,6 +244,20 @@ class LabelMapFusion(LeafSystem):
     def _state(self, context: Context) -> FusionState:
         return context.get_abstract_state(self._state_index).get_value()
 
+    def set_initial_map(self, context: Context, label_map: LabelOccupancyMap) -> None:
+        """Starts the fusion in ``context`` from ``label_map`` (an earlier map of the same bin: a
+        work order's second try of a target) instead of from nothing; frames fuse into it.
+
+        Raises:
+            ValueError: when the map was built with other map settings than this fusion's.
+        """
+        if label_map.config != self._map_config:
+            raise ValueError(f"the initial map's settings {label_map.config} differ from the "
+                             f"fusion's {self._map_config}")
+        context.get_mutable_abstract_state(self._state_index).set_value(
+            FusionState(label_map=label_map)
+        )
+
     # ---- the gate and the update -----------------------------------------------------------
 
     def _stillness(self, context: Context, state: FusionState) -> tuple[bool, float, int]:

@@ -129,7 +129,7 @@ def test_the_output_file_is_what_the_robot_believes():
 
 
 def test_the_order_picks_the_most_expected_points_per_second_first():
-    targets = [("bin_A", BOOK, 1, 10),  # the top row: not servable, last
+    targets = [("bin_A", BOOK, 1, 10),  # the top row: the least chance, last
                ("bin_J", CUP, 1, 10),
                ("bin_K", BALL, 6, 20),
                ("bin_E", BOOK, 3, 15)]
@@ -139,7 +139,10 @@ def test_the_order_picks_the_most_expected_points_per_second_first():
     assert [p.bin for p in order] == ["bin_J", "bin_K", "bin_E", "bin_A"]
     assert order[0].points_per_s == pytest.approx(10 * 0.4 / 45)
     assert order[1].points_per_s == pytest.approx(20 * 0.25 / 60)
-    assert order[-1].success == 0.0
+    assert order[-1].success == pytest.approx(0.15)
+    # A row with chance 0 is not servable: its targets keep chance 0 however few items.
+    closed = plan_order(targets, OrderPlanConfig(row_success=[0.0, 0.3, 0.4, 0.4]))
+    assert closed[-1].bin == "bin_A" and closed[-1].success == 0.0
     assert order[0].points_per_s > order[1].points_per_s > order[2].points_per_s
     assert row_of("bin_A") == 0 and row_of("bin_L") == 3
     with pytest.raises(ValueError, match=r"row_success must be 4 chances"):

@@ -8,6 +8,7 @@ import pytest
 from pydrake.math import RigidTransform
 
 from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.planning.order_plan import OrderPlanConfig
 from shelfpick.scenarios.apc_score import IN_BIN, IN_TOTE, OUTSIDE, TargetTry, apc_output
 from shelfpick.scenarios.apc_task import TaskFileError, generate_task, parse_task
 from shelfpick.scenarios.order_measurement import (
@@ -165,7 +166,9 @@ def test_two_targets_are_picked_one_after_the_other_in_one_world(tmp_path):
                        {"bin": "bin_J", "item": "expo_dry_erase_board_eraser"},
                        {"bin": "bin_B", "item": "dove_beauty_bar"}],
     })
-    options = OrderOptions(output_dir=tmp_path, seed=1, show_progress=False, fcn_threads=1)
+    # The top row closed (chance 0): bin_B's target is not tried, which keeps the test short.
+    options = OrderOptions(output_dir=tmp_path, seed=1, show_progress=False, fcn_threads=1,
+                           plan=OrderPlanConfig(row_success=[0.0, 0.3, 0.4, 0.4]))
     score = run_order(task, options)
     tries = score["tries"]
     assert [t["bin"] for t in tries] == ["bin_G", "bin_J", "bin_B"]
