@@ -65,6 +65,11 @@ RETRIED_FAILURES = ("target_not_found", "grasp_failed", "reach_infeasible", "tim
 # A try that failed so never put the hand into the bin: its map still shows the bin as it is,
 # and the retry fuses into it.
 MAP_KEPT_FAILURES = ("target_not_found", "reach_infeasible")
+# A whole shelf of items holds some that creep by a millimeter on their stacks; counted as
+# moving, each wakes its neighbours and the shelf never sleeps. In an order, an item that stays
+# within these of where it came to rest is quiet (a pick's scenario keeps ItemSleepConfig's).
+ORDER_SLEEP_DRIFT_M = 0.003
+ORDER_SLEEP_DRIFT_DEG = 1.5
 # Sim time the items get to fall and settle in the benchmark's scenes.
 ORDER_SETTLE_TIME_S = 1.5
 
@@ -133,7 +138,7 @@ def order_scenario(task: ApcTask, bin_name: str, item: str,
                    seed: int = 0) -> Scenario:
     """The scenario of one target of ``task``: ``scenarios/default.yaml``'s robot, tote, map and
     look-around, the benchmark's camera size, the whole shelf's ``contents`` (from
-    :func:`drop_poses`), and the target.
+    :func:`drop_poses`), the order's item sleep drift and the target.
 
     Raises:
         ScenarioError: when the task's contents make no valid scenario (naming the field).
@@ -144,6 +149,8 @@ def order_scenario(task: ApcTask, bin_name: str, item: str,
     visualization = dataclasses.replace(
         template.visualization, meshcat=use_meshcat, record_html=use_meshcat
     )
+    item_sleep = dataclasses.replace(template.item_sleep, max_drift_m=ORDER_SLEEP_DRIFT_M,
+                                     max_drift_deg=ORDER_SLEEP_DRIFT_DEG)
     scenario = dataclasses.replace(
         template,
         name=f"order_{bin_name}_{item}",
@@ -153,6 +160,7 @@ def order_scenario(task: ApcTask, bin_name: str, item: str,
         target=TargetSpec(item=item, bin=bin_name, contents_listed=True),
         camera=camera,
         visualization=visualization,
+        item_sleep=item_sleep,
         settle_time_s=ORDER_SETTLE_TIME_S,
     )
     validate_scenario(scenario)
@@ -328,6 +336,7 @@ def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict
     records = [_TargetRecord(k, p) for k, p in enumerate(plan_order(targets, options.plan), 1)]
     for record in records:
         _try_target(task, options, record, world, task_file)
+        _write_partial(task, options, records, world)
     for first in list(records):
         if first.try_.failure_reason not in RETRIED_FAILURES or world.lost or (
                 options.time_limit_s - world.now_s < options.min_target_s):
@@ -335,9 +344,17 @@ def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict
         retry = _TargetRecord(len(records) + 1, first.planned, retry_of=first.order_index)
         records.append(retry)
         _try_target(task, options, retry, world, task_file)
+        _write_partial(task, options, records, world)
     if world.last is None:
         world.ends = _initial_ends(task, world.contents)
-    return _write_order_outputs(task, options, records, world.ends, world.now_s)
+    return _write_order_outputs(task, options, records, world.ends, world.now_s, complete=True)
+
+
+def _write_partial(task: ApcTask, options: OrderOptions, records: list[_TargetRecord],
+                   world: _OrderWorld) -> None:
+    """The outputs so far (``complete`` false), so a stopped order keeps what it did."""
+    if world.last is not None:
+        _write_order_outputs(task, options, records, world.ends, world.now_s, complete=False)
 
 
 def _walked_from(run: PickRun):
@@ -355,7 +372,7 @@ def _initial_ends(task: ApcTask, contents: dict[str, list[ItemPlacement]]) -> di
 
 
 def _write_order_outputs(task: ApcTask, options: OrderOptions, records: list[_TargetRecord],
-                         ends: dict, end_time_s: float) -> dict:
+                         ends: dict, end_time_s: float, complete: bool) -> dict:
     # A retried target's last try is the one that counts (score_task takes one per target).
     last_try = {}
     for record in records:
@@ -367,6 +384,7 @@ def _write_order_outputs(task: ApcTask, options: OrderOptions, records: list[_Ta
     truth = plant_output(task, ends)
     mismatches = output_mismatches(believed, truth)
     score.update({
+        "complete": complete,
         "seed": options.seed,
         "sim_time_s": round(end_time_s, 2),
         "time_limit_s": options.time_limit_s,
