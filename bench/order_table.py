@@ -4,9 +4,9 @@ Usage::
 
     python bench/order_table.py docs/results/apc_order/task_00*/score.json [--json OUT]
 
-Prints one row per run (targets picked of those tried, points, penalties, sim time, whether the
-output file matched the plant) and the mean score, and the failure reasons counted over every
-target's last try.
+Prints one row per run (targets picked of those tried, points, penalties, sim time, the
+picks' wall time from their result.json files, whether the output file matched the plant), the
+mean score, and the failure reasons counted over every target's last try.
 """
 
 import argparse
@@ -14,6 +14,20 @@ import collections
 import json
 import sys
 from pathlib import Path
+
+
+def wall_time_s(path: Path, score: dict) -> float | None:
+    """The wall time of the run's picks, from their ``result.json`` beside ``score.json`` (None
+    when one is missing)."""
+    total = 0.0
+    for entry in score["tries"]:
+        if not entry["folder"]:
+            continue
+        result = path.parent / entry["folder"] / "result.json"
+        if not result.is_file():
+            return None
+        total += json.loads(result.read_text())["timings"]["total_wall_s"]
+    return total
 
 
 def run_row(path: Path, score: dict) -> dict:
@@ -35,6 +49,7 @@ def run_row(path: Path, score: dict) -> dict:
         "total": score["total"],
         "sim_time_s": score["sim_time_s"],
         "within_limit": score["sim_time_s"] <= score["time_limit_s"],
+        "wall_s": wall_time_s(path, score),
         "output_matches_plant": score["output_matches_plant"],
     }
 
@@ -50,12 +65,13 @@ def main(argv=None) -> int:
         rows.append(run_row(path, score))
         reasons.update(t["failure_reason"] or "picked" for t in score["targets"])
     print("| run | picked / targets (tried) | picks made (retries) | target points | penalties "
-          "| total | sim time (s) | output file = plant |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+          "| total | sim time (s) | wall time (s) | output file = plant |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for row in rows:
+        wall = "n/a" if row["wall_s"] is None else f"{row['wall_s']:.0f}"
         print(f"| {row['run']} | {row['picked']} / {row['targets']} ({row['tried']}) | "
               f"{row['picks_made']} ({row['retries']}) | {row['target_points']} | "
-              f"{row['penalty_points']} | **{row['total']}** | {row['sim_time_s']:.0f} | "
+              f"{row['penalty_points']} | **{row['total']}** | {row['sim_time_s']:.0f} | {wall} | "
               f"{'yes' if row['output_matches_plant'] else 'no'} |")
     mean = sum(row["total"] for row in rows) / len(rows)
     print(f"\nmean score {mean:.1f} over {len(rows)} run(s); wrong-item penalties "

@@ -35,7 +35,14 @@ def test_the_table_counts_picks_tries_penalties_and_the_mean(tmp_path, capsys):
     out = tmp_path / "table.json"
     assert order_table.main([str(path), str(path), "--json", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "| task_000 | 1 / 3 (2) | 3 (1) | 15 | -7 | **8** | 300 | yes |" in printed
+    # No result.json beside the score: the wall time is not known.
+    assert "| task_000 | 1 / 3 (2) | 3 (1) | 15 | -7 | **8** | 300 | n/a | yes |" in printed
     assert "mean score 8.0 over 2 run(s); wrong-item penalties 0" in printed
     figures = json.loads(out.read_text())
     assert figures["outcomes"] == {"picked": 2, "grasp_failed": 2, "not_tried": 2}
+    for k, folder in enumerate(["01_bin_H_a", "02_bin_J_b", "04_bin_J_b"]):
+        (path.parent / folder).mkdir()
+        (path.parent / folder / "result.json").write_text(
+            json.dumps({"timings": {"total_wall_s": 100.0 + k}}))
+    assert order_table.main([str(path)]) == 0
+    assert "| 300 | 303 | yes |" in capsys.readouterr().out
