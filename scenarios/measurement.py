@@ -277,6 +277,26 @@ class PickOutcome:
     p_WTarget: list[float]
 
 
+# An item's center inside a bin's free box grown by this counts as in the bin (one lying on the
+# bin's lip is still in it).
+IN_BIN_MARGIN_M = 0.03
+# An item's center counts as in the tote from this below its floor to this above its rim (it may
+# lean on the rim).
+TOTE_FLOOR_ALLOWANCE_M = 0.02
+TOTE_RIM_ALLOWANCE_M = 0.05
+
+
+def inside_tote(p_W: np.ndarray, place: OrderedPlace) -> bool:
+    """Whether the point ``p_W`` lies in the tote's inner box (up to a little above its rim)."""
+    p_bottom = np.asarray(place.p_WToteBottom_m, dtype=float)
+    inner_half_xy = np.asarray(place.size_m[:2], dtype=float) / 2 - place.wall_thickness_m
+    return bool(
+        np.all(np.abs(np.asarray(p_W[:2]) - p_bottom[:2]) <= inner_half_xy)
+        and p_bottom[2] - TOTE_FLOOR_ALLOWANCE_M <= p_W[2]
+        <= p_bottom[2] + place.size_m[2] + TOTE_RIM_ALLOWANCE_M
+    )
+
+
 def pick_outcome(
     station, plant_context, target: str, place: OrderedPlace, p_WTarget_before=None,
     ignored_items: frozenset[str] = frozenset(),
@@ -298,19 +318,14 @@ def pick_outcome(
     speed = float(
         np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(plant_context, body).translational())
     )
-    p_bottom = np.asarray(place.p_WToteBottom_m, dtype=float)
-    inner_half_xy = np.asarray(place.size_m[:2], dtype=float) / 2 - place.wall_thickness_m
-    in_tote = bool(
-        np.all(np.abs(p_WTarget[:2] - p_bottom[:2]) <= inner_half_xy)
-        and p_bottom[2] - 0.02 <= p_WTarget[2] <= p_bottom[2] + place.size_m[2] + 0.05
-    )
+    in_tote = inside_tote(p_WTarget, place)
     bins = [bin_inner_box_W(b, station.X_WShelf) for b in BIN_NAMES]
     left = []
     for name in station.items:
         if name == target or name in ignored_items:
             continue
         p = plant.EvalBodyPoseInWorld(plant_context, station.item_body(name)).translation()
-        if not any(bool(box.contains(p[None, :], margin_m=-0.03)[0]) for box in bins):
+        if not any(bool(box.contains(p[None, :], margin_m=-IN_BIN_MARGIN_M)[0]) for box in bins):
             left.append(name)
     at_rest = speed < REST_SPEED_M_PER_S
     if p_WTarget_before is not None:

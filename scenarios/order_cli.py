@@ -13,10 +13,9 @@ import argparse
 import json
 from pathlib import Path
 
-from shelfpick.planning.order_plan import OrderPlanConfig, plan_order
-from shelfpick.scenarios.apc_score import target_points
+from shelfpick.planning.order_plan import OrderPlanConfig
 from shelfpick.scenarios.apc_task import ApcTask, load_task, write_generated_tasks
-from shelfpick.scenarios.order_runner import OrderOptions, run_order
+from shelfpick.scenarios.order_runner import OrderOptions, planned_targets, run_order
 from shelfpick.systems.perception_diagram import SEGMENTERS
 
 
@@ -55,12 +54,7 @@ def add_order_arguments(parser: argparse.ArgumentParser) -> None:
 
 def planned_order(task: ApcTask, config: OrderPlanConfig | None = None) -> list[dict]:
     """The task's targets in the order the robot picks them, as records."""
-    targets = [
-        (entry.bin, entry.item, task.items_in_bin(entry.bin),
-         target_points(task.items_in_bin(entry.bin)))
-        for entry in task.work_order
-    ]
-    return [planned.record() for planned in plan_order(targets, config)]
+    return [planned.record() for planned in planned_targets(task, config or OrderPlanConfig())]
 
 
 def order_command(args: argparse.Namespace) -> int:

@@ -15,24 +15,9 @@ from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.scenarios.apc_score import IN_BIN, IN_TOTE, OUTSIDE, ItemEnd
 from shelfpick.scenarios.apc_task import ApcTask
-
-# An item's center inside a bin's free box grown by this counts as in the bin (as a pick's
-# outcome judges the other items: one lying on the bin's lip is still in it).
-IN_BIN_MARGIN_M = 0.03
-# Above the tote's rim an item still counts as in it up to this height (it may lean on the rim).
-TOTE_RIM_ALLOWANCE_M = 0.05
+from shelfpick.scenarios.measurement import IN_BIN_MARGIN_M, inside_tote
 
 _CORNER_SIGNS = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-
-
-def inside_tote(p_W: np.ndarray, place: OrderedPlace) -> bool:
-    """Whether the point ``p_W`` lies in the tote's inner box (up to a little above its rim)."""
-    p_bottom = np.asarray(place.p_WToteBottom_m, dtype=float)
-    inner_half_xy = np.asarray(place.size_m[:2], dtype=float) / 2 - place.wall_thickness_m
-    return bool(
-        np.all(np.abs(np.asarray(p_W[:2]) - p_bottom[:2]) <= inner_half_xy)
-        and p_bottom[2] - 0.02 <= p_W[2] <= p_bottom[2] + place.size_m[2] + TOTE_RIM_ALLOWANCE_M
-    )
 
 
 def item_end(station, plant_context, instance_name: str, place: OrderedPlace) -> ItemEnd:
@@ -93,8 +78,6 @@ def output_mismatches(believed: dict, truth: dict) -> list[str]:
 
 
 __all__ = [
-    "IN_BIN_MARGIN_M",
-    "inside_tote",
     "item_end",
     "item_ends",
     "output_mismatches",

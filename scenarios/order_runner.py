@@ -200,6 +200,13 @@ def drop_poses(task: ApcTask, seed: int) -> dict[str, list[ItemPlacement]]:
     return contents
 
 
+def planned_targets(task: ApcTask, config: OrderPlanConfig) -> list[PlannedTarget]:
+    """The work order's targets, each with its bin's points, in the order the planner picks."""
+    targets = [(e.bin, e.item, task.items_in_bin(e.bin), target_points(task.items_in_bin(e.bin)))
+               for e in task.work_order]
+    return plan_order(targets, config)
+
+
 @dataclasses.dataclass
 class _TargetRecord:
     """One work-order target's try, for ``score.json``."""
@@ -262,7 +269,6 @@ class _OrderWorld:
 
     contents: dict[str, list[ItemPlacement]]
     start: WorldStart | None = None
-    last: PickRun | None = None
     ends: dict = dataclasses.field(default_factory=dict)
     # Bin -> its map from a try whose hand never went in (what the retry fuses into).
     maps: dict = dataclasses.field(default_factory=dict)
@@ -301,7 +307,7 @@ def _try_target(task: ApcTask, options: OrderOptions, record: _TargetRecord,
         initial_map = world.maps.get(planned.bin)
     run = run_pick(scenario=scenario, options=pick_options, start=world.start,
                    ignored_items=_off_shelf(world.ends), initial_map=initial_map)
-    world.last, world.start = run, run.world_end()
+    world.start = run.world_end()
     if run.result["failure_reason"] in MAP_KEPT_FAILURES:
         world.maps[planned.bin] = run.label_map()
     else:
@@ -331,9 +337,7 @@ def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict
         raise ValueError("the task's work order is empty: nothing to pick")
     Path(options.output_dir).mkdir(parents=True, exist_ok=True)
     world = _OrderWorld(drop_poses(task, options.seed))
-    targets = [(e.bin, e.item, task.items_in_bin(e.bin), target_points(task.items_in_bin(e.bin)))
-               for e in task.work_order]
-    records = [_TargetRecord(k, p) for k, p in enumerate(plan_order(targets, options.plan), 1)]
+    records = [_TargetRecord(k, p) for k, p in enumerate(planned_targets(task, options.plan), 1)]
     for record in records:
         _try_target(task, options, record, world, task_file)
         _write_partial(task, options, records, world)
@@ -345,7 +349,7 @@ def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict
         records.append(retry)
         _try_target(task, options, retry, world, task_file)
         _write_partial(task, options, records, world)
-    if world.last is None:
+    if world.start is None:
         world.ends = _initial_ends(task, world.contents)
     return _write_order_outputs(task, options, records, world.ends, world.now_s, complete=True)
 
@@ -353,7 +357,7 @@ def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict
 def _write_partial(task: ApcTask, options: OrderOptions, records: list[_TargetRecord],
                    world: _OrderWorld) -> None:
     """The outputs so far (``complete`` false), so a stopped order keeps what it did."""
-    if world.last is not None:
+    if world.start is not None:
         _write_order_outputs(task, options, records, world.ends, world.now_s, complete=False)
 
 
@@ -437,5 +441,6 @@ __all__ = [
     "drop_poses",
     "order_scenario",
     "order_table",
+    "planned_targets",
     "run_order",
 ]

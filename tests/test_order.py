@@ -11,8 +11,8 @@ from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.order_plan import OrderPlanConfig
 from shelfpick.scenarios.apc_score import IN_BIN, IN_TOTE, OUTSIDE, TargetTry, apc_output
 from shelfpick.scenarios.apc_task import TaskFileError, generate_task, parse_task
+from shelfpick.scenarios.measurement import inside_tote
 from shelfpick.scenarios.order_measurement import (
-    inside_tote,
     item_ends,
     output_mismatches,
     plant_output,

@@ -426,13 +426,18 @@ def test_physical_pick_of_the_dumbbell_with_ground_truth_voxels():
     assert place.p_WToteBottom_m[2] < p[2] < place.p_WToteBottom_m[2] + place.size_m[2]
 
 
-def test_a_localized_shelf_is_latched_and_gives_the_clip_box():
-    config = PickingControllerConfig(
+def one_localization_view_config():
+    """Localizes from one view, captured briefly."""
+    return PickingControllerConfig(
         localization_views=LocalizationViewsConfig(
             standing_heights_lowered_m=[0.1], head_pitch_offsets_deg=[-9.0]
         ),
         capture_s=0.1,
     )
+
+
+def test_a_localized_shelf_is_latched_and_gives_the_clip_box():
+    config = one_localization_view_config()
     status = types.SimpleNamespace(source="frame")
     alone = Alone(config, status=status, look_around=LookAroundConfig(settle_before_view_s=0.1))
     controller, context = alone.controller, alone.context
@@ -526,12 +531,7 @@ def test_an_item_lying_on_the_target_is_moved_off_it_before_the_target_is_planne
 
 
 def test_a_pick_that_starts_away_from_its_stance_walks_back_to_it_first():
-    config = PickingControllerConfig(
-        localization_views=LocalizationViewsConfig(
-            standing_heights_lowered_m=[0.1], head_pitch_offsets_deg=[-9.0]
-        ),
-        capture_s=0.1,
-    )
+    config = one_localization_view_config()
     status = types.SimpleNamespace(source="frame")
     stance = RobotStance(base_x_m=STANCE[0], base_y_m=STANCE[1], base_yaw_deg=180.0)
     look_around = LookAroundConfig(settle_before_view_s=0.1)
