@@ -559,6 +559,15 @@ def item_half_extents_m(name: str) -> np.ndarray:
     return np.asarray(item_by_name(name).dims_m, dtype=float) / 2
 
 
+_BOX_CORNER_SIGNS = np.array(
+    np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+
+
+def item_box_corners_W(name: str, X_WItem) -> np.ndarray:
+    """Returns (8, 3) the corners, in W, of the item's outer box posed at ``X_WItem``."""
+    return X_WItem.multiply((_BOX_CORNER_SIGNS * item_half_extents_m(name)).T).T
+
+
 @functools.lru_cache(maxsize=1)
 def _all_names() -> frozenset[str]:
     return frozenset(item_names())

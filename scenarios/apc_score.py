@@ -13,14 +13,15 @@ believes it did, in the challenge's output format.
 import dataclasses
 
 from shelfpick.scenarios.apc_task import ApcTask
+from shelfpick.systems.pick_memory import BELIEVED_IN_BIN, BELIEVED_IN_TOTE, BELIEVED_OUTSIDE
 
 NON_TARGET_IN_TOTE_POINTS = -12
 DROPPED_POINTS = -5
 STICKING_OUT_POINTS = -5
 STICKING_OUT_LIMIT_M = 0.01
 
-# The pick's failure reason when the robot felt the item slip out of its hand on the way.
-BELIEVED_DROPPED = "dropped"
+# Where the robot may believe a target ended (see TargetTry).
+BELIEVED_PLACES = (BELIEVED_IN_TOTE, BELIEVED_IN_BIN, BELIEVED_OUTSIDE)
 
 IN_TOTE = "tote"
 IN_BIN = "bin"
@@ -63,12 +64,23 @@ class ItemEnd:
 @dataclasses.dataclass(frozen=True)
 class TargetTry:
     """What the run did for one work-order entry (time in sim seconds; failure reason "" when
-    the robot believes it moved the target into the tote, "not_tried" when time ran out)."""
+    the robot believes it moved the target into the tote, "not_tried" when time ran out), and
+    where the robot believes the target ended: ``"tote"``, ``"bin"`` (it never left, or fell
+    back in) or ``"outside"`` (it slipped out on the way to the tote)."""
 
     bin: str
     item: str
     time_s: float
     failure_reason: str
+    believed_at: str = ""
+
+    def __post_init__(self):
+        if not self.believed_at:  # frozen: the default is set once, here
+            object.__setattr__(self, "believed_at",
+                               BELIEVED_IN_TOTE if self.failure_reason == "" else BELIEVED_IN_BIN)
+        if self.believed_at not in BELIEVED_PLACES:
+            raise ValueError(f"TargetTry.believed_at must be one of {BELIEVED_PLACES}, got "
+                             f"{self.believed_at!r}")
 
 
 def score_task(task: ApcTask, ends: list[ItemEnd], tries: list[TargetTry]) -> dict:
@@ -121,21 +133,20 @@ def _penalty(end: ItemEnd, points: int, reason: str) -> dict:
 
 def apc_output(task: ApcTask, tries: list[TargetTry]) -> dict:
     """The challenge's output file from what the robot believes: each target it believes it
-    moved leaves its bin for the tote, and each it felt slip out of its hand (``dropped``) leaves
-    its bin for neither."""
+    moved leaves its bin for the tote, and each it felt slip out of its hand on the way to the
+    tote (``believed_at`` outside) leaves its bin for neither."""
     contents = {name: list(items) for name, items in task.bin_contents.items()}
     tote = []
     for attempt in tries:
-        if attempt.failure_reason in ("", BELIEVED_DROPPED) and attempt.item in contents.get(
-                attempt.bin, []):
+        if attempt.believed_at != BELIEVED_IN_BIN and attempt.item in contents.get(attempt.bin, []):
             contents[attempt.bin].remove(attempt.item)
-            if attempt.failure_reason == "":
+            if attempt.believed_at == BELIEVED_IN_TOTE:
                 tote.append(attempt.item)
     return {"bin_contents": contents, "tote_contents": tote}
 
 
 __all__ = [
-    "BELIEVED_DROPPED",
+    "BELIEVED_PLACES",
     "DROPPED_POINTS",
     "IN_BIN",
     "IN_TOTE",

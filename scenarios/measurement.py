@@ -31,7 +31,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from shelfpick.models.catalog import item_by_name
-from shelfpick.models.items import item_half_extents_m, item_primitives
+from shelfpick.models.items import item_box_corners_W, item_half_extents_m, item_primitives
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.perception import metrics3d, model_fit
@@ -280,20 +280,23 @@ class PickOutcome:
 # An item's center inside a bin's free box grown by this counts as in the bin (one lying on the
 # bin's lip is still in it).
 IN_BIN_MARGIN_M = 0.03
-# An item's center counts as in the tote from this below its floor to this above its rim (it may
-# lean on the rim).
+# An item counts as in the tote when its center is over the tote's inner footprint, no lower
+# than this below its floor, and its lowest box corner no higher than this above the rim: it may
+# lean on the rim, or rest on the items already in a filling tote.
 TOTE_FLOOR_ALLOWANCE_M = 0.02
 TOTE_RIM_ALLOWANCE_M = 0.05
 
-
-def inside_tote(p_W: np.ndarray, place: OrderedPlace) -> bool:
-    """Whether the point ``p_W`` lies in the tote's inner box (up to a little above its rim)."""
+def inside_tote(item: str, X_WItem: RigidTransform, place: OrderedPlace) -> bool:
+    """Whether catalog item ``item`` posed at ``X_WItem`` lies in the tote (see
+    ``TOTE_RIM_ALLOWANCE_M``)."""
+    p_W = X_WItem.translation()
     p_bottom = np.asarray(place.p_WToteBottom_m, dtype=float)
     inner_half_xy = np.asarray(place.size_m[:2], dtype=float) / 2 - place.wall_thickness_m
+    corners_W = item_box_corners_W(item, X_WItem)
     return bool(
-        np.all(np.abs(np.asarray(p_W[:2]) - p_bottom[:2]) <= inner_half_xy)
-        and p_bottom[2] - TOTE_FLOOR_ALLOWANCE_M <= p_W[2]
-        <= p_bottom[2] + place.size_m[2] + TOTE_RIM_ALLOWANCE_M
+        np.all(np.abs(p_W[:2] - p_bottom[:2]) <= inner_half_xy)
+        and p_W[2] >= p_bottom[2] - TOTE_FLOOR_ALLOWANCE_M
+        and corners_W[:, 2].min() <= p_bottom[2] + place.size_m[2] + TOTE_RIM_ALLOWANCE_M
     )
 
 
@@ -314,11 +317,12 @@ def pick_outcome(
     """
     plant = station.plant
     body = station.item_body(target)
-    p_WTarget = plant.EvalBodyPoseInWorld(plant_context, body).translation()
+    X_WTarget = plant.EvalBodyPoseInWorld(plant_context, body)
+    p_WTarget = X_WTarget.translation()
     speed = float(
         np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(plant_context, body).translational())
     )
-    in_tote = inside_tote(p_WTarget, place)
+    in_tote = inside_tote(station.item_names[target], X_WTarget, place)
     bins = [bin_inner_box_W(b, station.X_WShelf) for b in BIN_NAMES]
     left = []
     for name in station.items:

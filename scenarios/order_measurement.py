@@ -8,16 +8,12 @@ robot wrote from what it believes against what the plant holds.
 
 import collections
 
-import numpy as np
-
-from shelfpick.models.items import item_half_extents_m
+from shelfpick.models.items import item_box_corners_W
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.scenarios.apc_score import IN_BIN, IN_TOTE, OUTSIDE, ItemEnd
 from shelfpick.scenarios.apc_task import ApcTask
 from shelfpick.scenarios.measurement import IN_BIN_MARGIN_M, inside_tote
-
-_CORNER_SIGNS = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
 
 
 def item_end(station, plant_context, instance_name: str, place: OrderedPlace) -> ItemEnd:
@@ -26,13 +22,13 @@ def item_end(station, plant_context, instance_name: str, place: OrderedPlace) ->
     X_WItem = station.plant.EvalBodyPoseInWorld(plant_context, station.item_body(instance_name))
     p_W = X_WItem.translation()
     item, start_bin = station.item_names[instance_name], station.item_bins[instance_name]
-    if inside_tote(p_W, place):
+    if inside_tote(item, X_WItem, place):
         return ItemEnd(item, start_bin, IN_TOTE)
     for bin_name in BIN_NAMES:
         box = bin_inner_box_W(bin_name, station.X_WShelf)
         if not box.contains(p_W[None, :], margin_m=-IN_BIN_MARGIN_M)[0]:
             continue
-        corners_W = X_WItem.multiply((_CORNER_SIGNS * item_half_extents_m(item)).T).T
+        corners_W = item_box_corners_W(item, X_WItem)
         corners_Bin = box.X_ShelfBin.inverse().multiply(corners_W.T).T
         # The bin frame's +x points out of the picking face, whose plane is at +half depth.
         sticking_out = float(max(0.0, corners_Bin[:, 0].max() - box.half_size_m[0]))

@@ -233,6 +233,7 @@ class _TargetRecord:
             "start_s": None if self.start_s is None else round(self.start_s, 2),
             "time_s": None if self.start_s is None else round(self.try_.time_s, 2),
             "believed_failure_reason": None if self.try_ is None else self.try_.failure_reason,
+            "believed_target_at": None if self.try_ is None else self.try_.believed_at,
             "pick_failure_reason": result.get("failure_reason"),
             "pick_failure_detail": result.get("failure_detail"),
             "controller_believed_success": result.get("controller_believed_success"),
@@ -318,7 +319,8 @@ def _try_target(task: ApcTask, options: OrderOptions, record: _TargetRecord,
     record.initial_map = initial_map is not None
     record.result["walked_to_stance_from"] = _walked_from(run)
     record.try_ = TargetTry(planned.bin, planned.item, world.now_s - now,
-                            _believed_failure(run.result))
+                            _believed_failure(run.result),
+                            run.result.get("controller_believed_target_at", ""))
 
 
 def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict:

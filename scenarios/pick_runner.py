@@ -420,6 +420,7 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "views": [{key: view[key] for key in VIEW_KEYS} for view in measurer.views],
         "look_around": look_around_record(scenario.look_around.mode, memory),
         "controller_believed_success": memory.mode == PickMode.DONE,
+        "controller_believed_target_at": memory.believed_target_at(),
         "final": measurer.final if measurer.final is not None else NAN_MEASURES.as_dict(),
         "final_shell": measurer.final_shell
         if measurer.final_shell is not None

@@ -273,10 +273,11 @@ class HoldAndPlaceHandlers:
         )
         if not detail:
             return False
+        if mode == PickMode.PLACE:
+            memory.carry_slip_detail = detail
         if mode != PickMode.PLACE and memory.drop_retries_used < config.drop_retries:
             self._retry_grasp(memory, t, detail)
         elif mode == PickMode.PLACE and self._place_check_available(context):
-            memory.carry_slip_detail = detail
             memory.log.append((t, f"slipped: {detail}; looking whether it is in the tote"))
             memory.gripper = memory.gripper.toward(
                 t, memory.plan.grasp.finger_open_m, config.release_s / 2

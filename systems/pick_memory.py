@@ -67,6 +67,11 @@ FAILURE_REASONS = (
     SHELF_NOT_FOUND, TARGET_NOT_FOUND, REACH_INFEASIBLE, GRASP_FAILED, DROPPED, PLACE_FAILED,
 )
 
+# Where the controller believes the target is at the end of its pick.
+BELIEVED_IN_TOTE = "tote"
+BELIEVED_IN_BIN = "bin"
+BELIEVED_OUTSIDE = "outside"
+
 
 
 @dataclasses.dataclass
@@ -147,6 +152,17 @@ class PickMemory:
     relook_pending: bool = False
     log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
 
+    def believed_target_at(self) -> str:
+        """Where the robot believes the target is: in the tote (it finished the pick), outside
+        the bins and the tote (it felt the item slip out while carrying it away from the shelf),
+        or still in its bin (every other ending: a slip while lifting or backing out lets it fall
+        back in, and the other failures never took it out)."""
+        if self.mode == PickMode.DONE:
+            return BELIEVED_IN_TOTE
+        if self.failure_reason == DROPPED and self.carry_slip_detail:
+            return BELIEVED_OUTSIDE
+        return BELIEVED_IN_BIN
+
     def __deepcopy__(self, memo):
         # A stored memory is never changed in place (``_update`` changes a copy and stores it),
         # so Drake's state copies may share it instead of deep-copying plans and trajectories.
@@ -154,6 +170,7 @@ class PickMemory:
 
 
 __all__ = [
-    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PLACE_FAILED", "DeclutterPhase", "PickMemory",
+    "BELIEVED_IN_BIN", "BELIEVED_IN_TOTE", "BELIEVED_OUTSIDE", "DROPPED", "FAILURE_REASONS",
+    "GRASP_FAILED", "PLACE_FAILED", "DeclutterPhase", "PickMemory",
     "PickMode", "PlacePhase", "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
 ]

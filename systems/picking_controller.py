@@ -91,6 +91,9 @@ from shelfpick.systems.active_look import ActiveLookHandlers, camera_rays_C
 from shelfpick.systems.declutter_handlers import DeclutterHandlers
 from shelfpick.systems.pick_hold_handlers import HoldAndPlaceHandlers
 from shelfpick.systems.pick_memory import (
+    BELIEVED_IN_BIN,
+    BELIEVED_IN_TOTE,
+    BELIEVED_OUTSIDE,
     DROPPED,
     FAILURE_REASONS,
     GRASP_FAILED,
@@ -565,7 +568,8 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
 
 
 __all__ = [
-    "DROPPED", "FAILURE_REASONS", "GRASP_FAILED", "PLACE_FAILED", "PickMemory", "PickMode",
+    "BELIEVED_IN_BIN", "BELIEVED_IN_TOTE", "BELIEVED_OUTSIDE", "DROPPED", "FAILURE_REASONS",
+    "GRASP_FAILED", "PLACE_FAILED", "PickMemory", "PickMode",
     "PickingController", "PickingControllerConfig", "PlacePhase", "SHELF_NOT_FOUND",
     "TARGET_NOT_FOUND", "ViewPhase",
 ]

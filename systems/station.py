@@ -56,7 +56,7 @@ from pydrake.systems.framework import (
 from pydrake.systems.sensors import CameraConfig, ImageLabel16I, RgbdSensor
 
 from shelfpick.models import humanoid as humanoid_model
-from shelfpick.models.items import ITEM_BODY_NAME, item_half_extents_m
+from shelfpick.models.items import ITEM_BODY_NAME, item_box_corners_W
 from shelfpick.models.render_labels import catalog_label_image
 from shelfpick.models.scene_config import ItemPlacement, OrderedPlace, RobotStance
 from shelfpick.models.shelf import bin_inner_box_W
@@ -337,9 +337,7 @@ def item_inside_bin(
     This reads the true pose from the plant: measurement code only.
     """
     X_WItem = station.plant.EvalBodyPoseInWorld(plant_context, station.item_body(instance_name))
-    half_extents_m = item_half_extents_m(station.item_names[instance_name])
-    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    corners_W = X_WItem.multiply((signs * half_extents_m).T).T
+    corners_W = item_box_corners_W(station.item_names[instance_name], X_WItem)
     bin_box_W = bin_inner_box_W(station.item_bins[instance_name], station.X_WShelf)
     return bool(np.all(bin_box_W.contains(corners_W, margin_m=-tolerance_m)))
 

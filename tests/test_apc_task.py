@@ -117,12 +117,18 @@ def test_the_score_counts_targets_moved_and_every_penalty():
 
 def test_the_output_file_is_what_the_robot_believes():
     task = parse_task(small_task())
-    tries = [TargetTry("bin_H", BALL, 41.0, ""), TargetTry("bin_K", CUP, 38.5, "dropped")]
+    tries = [TargetTry("bin_H", BALL, 41.0, ""),
+             TargetTry("bin_K", CUP, 38.5, "dropped", believed_at="outside")]
     output = apc_output(task, tries)
     assert output["tote_contents"] == [BALL]
     assert output["bin_contents"]["bin_H"] == [CUP, BOOK]
     # The robot felt the cup slip out on the way: it is in neither its bin nor the tote.
     assert output["bin_contents"]["bin_K"] == []
+    # Felt slipping while lifting, it fell back into its bin.
+    lifted = apc_output(task, [TargetTry("bin_K", CUP, 30.0, "dropped", believed_at="bin")])
+    assert lifted["bin_contents"]["bin_K"] == [CUP] and lifted["tote_contents"] == []
+    with pytest.raises(ValueError, match="believed_at.*'shelf'"):
+        TargetTry("bin_K", CUP, 30.0, "dropped", believed_at="shelf")
     # A target it failed to grasp stays in its bin.
     kept = apc_output(task, [TargetTry("bin_K", CUP, 20.0, "grasp_failed")])
     assert kept["bin_contents"]["bin_K"] == [CUP] and kept["tote_contents"] == []

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform
 
+from shelfpick.models.items import item_half_extents_m
+from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
 from shelfpick.planning.order_plan import OrderPlanConfig
 from shelfpick.scenarios.apc_score import IN_BIN, IN_TOTE, OUTSIDE, TargetTry, apc_output
@@ -79,7 +81,6 @@ def test_item_ends_tell_tote_bin_sticking_out_and_floor(station_and_scenario):
     cup = station.item_instance_name(CUP, "bin_B")
     place = scenario.ordered_place
     p_tote = np.asarray(place.p_WToteBottom_m) + [0.0, 0.0, 0.05]
-    assert inside_tote(p_tote, place) and not inside_tote(p_tote + [0.0, 0.3, 0.0], place)
     plant.SetFreeBodyPose(plant_context, station.item_body(ball), RigidTransform(p_tote))
     plant.SetFreeBodyPose(plant_context, station.item_body(cup),
                           RigidTransform([0.9, 0.3, 0.05]))  # on the floor
@@ -94,6 +95,23 @@ def test_item_ends_tell_tote_bin_sticking_out_and_floor(station_and_scenario):
     truth = plant_output(small_task(), ends)
     assert truth["tote_contents"] == [BALL]
     assert sorted(truth["bin_contents"]["bin_H"]) == [CUP] and truth["bin_contents"]["bin_B"] == []
+
+
+def test_the_tote_holds_an_item_resting_on_a_full_tote_not_one_held_above_it():
+    place = OrderedPlace()
+    bottom = np.asarray(place.p_WToteBottom_m)
+    rim_z = bottom[2] + place.size_m[2]
+    half_z = item_half_extents_m(BOOK)[2]
+    assert inside_tote(BOOK, RigidTransform(bottom + [0.0, 0.0, 0.05]), place)
+    # Lying flat on a pile that reaches 4 cm above the rim: its bottom is within the allowance.
+    on_pile = RigidTransform(bottom + [0.0, 0.0, rim_z - bottom[2] + 0.04 + half_z])
+    assert inside_tote(BOOK, on_pile, place)
+    # The same height beside the tote, and held 10 cm above the rim, are not in it.
+    assert not inside_tote(BOOK, RigidTransform(on_pile.translation() + [0.0, 0.3, 0.0]), place)
+    held = RigidTransform(bottom + [0.0, 0.0, rim_z - bottom[2] + 0.10 + half_z])
+    assert not inside_tote(BOOK, held, place)
+    # Below the tote's floor (fallen through, on the pedestal side) is not in it.
+    assert not inside_tote(BOOK, RigidTransform(bottom - [0.0, 0.0, 0.05]), place)
 
 
 def test_the_output_file_is_checked_against_the_plant():

@@ -9,6 +9,7 @@ from test_picking_controller import Alone, dumbbell_points, no_look_config
 from shelfpick.perception.model_fit import ModelFit, model_primitive
 from shelfpick.planning.look_around import LookAroundConfig
 from shelfpick.systems.picking_controller import (
+    BELIEVED_OUTSIDE,
     DROPPED,
     GRASP_FAILED,
     PLACE_FAILED,
@@ -197,6 +198,7 @@ def test_a_slip_on_the_way_is_judged_by_the_place_check(dumbbell):
     # Nothing in the tote: dropped, with the slip and what the camera saw.
     assert memory.failure_reason == DROPPED
     assert "during PLACE" in memory.failure_detail and "head camera sees 0" in memory.failure_detail
+    assert memory.believed_target_at() == BELIEVED_OUTSIDE
 
 
 def test_a_hand_held_back_on_the_way_in_backs_out_instead_of_closing(dumbbell):

@@ -31,6 +31,8 @@ from shelfpick.planning.trajectories import sample_trajectory
 from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import load_scenario
 from shelfpick.systems.picking_controller import (
+    BELIEVED_IN_BIN,
+    BELIEVED_OUTSIDE,
     DROPPED,
     GRASP_FAILED,
     SHELF_NOT_FOUND,
@@ -321,6 +323,8 @@ def test_fingers_closing_while_carrying_is_dropped(planned):
     assert memory.failure_reason == DROPPED
     assert "150.0 to 120.0 mm during LIFT; after 1 retry grasp(s)" in memory.failure_detail
     assert "120.0 to 80.0 mm" in memory.failure_detail
+    # It slipped while lifting, over its bin: the robot believes it fell back in.
+    assert memory.believed_target_at() == BELIEVED_IN_BIN
 
 
 def test_slipped_item_not_found_by_the_retry_is_dropped_not_grasp_failed(planned):
@@ -349,6 +353,7 @@ def test_a_slip_on_the_way_to_the_tote_is_dropped_without_a_retry(planned):
     memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH, PickMode.DONE}, 40.0)
     assert memory.failure_reason == DROPPED and memory.drop_retries_used == 0
     assert memory.failure_detail == "the finger gap closed from 150.0 to 100.0 mm during PLACE"
+    assert memory.believed_target_at() == BELIEVED_OUTSIDE
 
 
 def test_a_grip_that_settles_by_a_centimeter_is_no_slip(planned):
