@@ -11,12 +11,14 @@ scenario's ``bin_contents`` (given poses or a seeded drop) to the items' initial
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import numpy as np
 from pydrake.geometry import (
     AddContactMaterial,
     AddRigidHydroelasticProperties,
     Box,
+    HalfSpace,
     ProximityProperties,
     RenderEngine,
     Rgba,
@@ -42,6 +44,8 @@ from shelfpick.models.shelf import add_shelf, bin_inner_box_W
 
 FLOOR_SIZE_M = (6.0, 6.0, 0.1)
 FLOOR_FRICTION = CoulombFriction(static_friction=0.8, dynamic_friction=0.6)
+FLOOR_POINT_CONTACT_STIFFNESS_N_PER_M = 1.0e6
+FLOOR_HUNT_CROSSLEY_DISSIPATION_S_PER_M = 5.0
 FLOOR_RGBA = Rgba(0.55, 0.52, 0.48, 1.0)
 TOTE_RGBA = Rgba(0.15, 0.35, 0.75, 1.0)
 TOTE_FLOOR_COLLISION_THICKNESS_M = 0.04
@@ -221,12 +225,24 @@ def _add_items(plant: MultibodyPlant, placed_items: dict[str, list[PlacedItem]])
 
 
 def _add_floor(plant: MultibodyPlant) -> None:
-    # A big box whose top face is z = 0 (a box rather than a half-space so it also draws).
-    X_WFloor = RigidTransform([0.0, 0.0, -FLOOR_SIZE_M[2] / 2])
-    floor = Box(*FLOOR_SIZE_M)
-    plant.RegisterCollisionGeometry(plant.world_body(), X_WFloor, floor, "floor", FLOOR_FRICTION)
+    # It collides as a half-space (z <= 0) with stiff point contact: an item knocked off fast
+    # stops on it wherever it lands. On the room-sized box it was (default point stiffness), items
+    # sank through, fell on forever and drove the plant to a non-finite state; a hydroelastic
+    # half-space loses an item that passed its surface in one step. It draws as a room-sized box
+    # whose top face is z = 0 (a half-space does not draw).
+    drake_logger = logging.getLogger("drake")
+    level = drake_logger.level
+    # Drake warns that a rigid half-space gets no deformable contact; there is no deformable.
+    drake_logger.setLevel(logging.ERROR)
+    try:
+        plant.RegisterCollisionGeometry(
+            plant.world_body(), RigidTransform(), HalfSpace(), "floor", _floor_point_contact()
+        )
+    finally:
+        drake_logger.setLevel(level)
+    X_WFloorVisual = RigidTransform([0.0, 0.0, -FLOOR_SIZE_M[2] / 2])
     plant.RegisterVisualGeometry(
-        plant.world_body(), X_WFloor, floor, "floor_visual", FLOOR_RGBA.rgba
+        plant.world_body(), X_WFloorVisual, Box(*FLOOR_SIZE_M), "floor_visual", FLOOR_RGBA.rgba
     )
 
 
@@ -255,6 +271,18 @@ def _add_ordered_place(plant: MultibodyPlant, place: OrderedPlace) -> None:
             p_WBottom - np.array([0.0, 0.0, p_WBottom[2] / 2]),
             PEDESTAL_RGBA,
         )
+
+
+def _floor_point_contact() -> ProximityProperties:
+    """Stiff point contact with the floor's friction (a rigid half-space has no hydroelastic
+    contact with a compliant item that passed its surface in one step)."""
+    properties = ProximityProperties()
+    AddContactMaterial(
+        dissipation=FLOOR_HUNT_CROSSLEY_DISSIPATION_S_PER_M,
+        point_stiffness=FLOOR_POINT_CONTACT_STIFFNESS_N_PER_M,
+        friction=FLOOR_FRICTION, properties=properties,
+    )
+    return properties
 
 
 def _rigid_hydroelastic() -> ProximityProperties:

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageLabel16I
 
@@ -186,3 +188,24 @@ def test_catalog_label_image_system_maps_render_labels():
 def test_desired_state_rejects_a_wrong_size(station):
     with pytest.raises(ValueError, match="q_humanoid must have shape"):
         humanoid_desired_state(station.plant, station.humanoid, np.zeros(3))
+
+
+def test_an_item_knocked_off_fast_stops_on_the_floor_anywhere(station, scenario):
+    # Thrown down at 30 m/s (6 cm per step) past where the drawn floor ends: it must land, not
+    # tunnel through the floor or fall forever.
+    plant = station.plant
+    simulator = Simulator(station.diagram)
+    context = simulator.get_mutable_context()
+    fix_humanoid_posture(station, context, nominal_humanoid_positions(station))
+    plant_context = station.plant_context(context)
+    name = next(iter(station.items))
+    body = station.item_body(name)
+    plant.SetFreeBodyPose(plant_context, body, RigidTransform([8.0, 3.0, 0.3]))
+    plant.SetFreeBodySpatialVelocity(
+        body, SpatialVelocity(np.zeros(3), np.array([2.0, 0.0, -30.0])), plant_context
+    )
+    simulator.AdvanceTo(1.0)
+    p_W = plant.EvalBodyPoseInWorld(plant_context, body).translation()
+    assert np.all(np.isfinite(p_W))
+    assert -0.02 < p_W[2] < 0.3, p_W
+    assert item_speed_m_per_s(station, plant_context, name) < 0.5
