@@ -429,8 +429,12 @@ class PickMeasurer:
         if mode not in (PickMode.DONE, PickMode.FAILED):
             return False
         self._done_since = t if self._done_since is None else self._done_since
-        if mode == PickMode.FAILED and t >= self._done_since + AFTER_FAILURE_S:
-            return True
+        if mode == PickMode.FAILED:
+            # A pick that failed with its hand in the bin backs out first: the world it leaves
+            # (a work order's next pick starts there) has the arm clear of the shelf.
+            motion_end_s = systems.controller.memory(
+                self._ctx(systems.controller, context)).trajectory.end_time()
+            return t >= max(self._done_since + AFTER_FAILURE_S, motion_end_s)
         self._target_positions.append((t, self._truth(context).p_WCenter))
         at_rest = self.outcome(context).target_at_rest
         return t >= self._done_since + MAX_SETTLE_AFTER_DONE_S or (

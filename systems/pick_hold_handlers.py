@@ -76,7 +76,7 @@ class HoldAndPlaceHandlers:
         wide = self._misfit_grip_detail(memory, gap)
         if empty and memory.drop_retries_used:
             # The item slipped out and the retry found nothing where it was.
-            self._fail(memory, t, DROPPED, self._after_retries(memory, empty))
+            self._fail_backing_out(memory, t, DROPPED, self._after_retries(memory, empty))
         elif wide or empty:
             self._grasp_failed(memory, t, wide or empty)
         else:
@@ -118,7 +118,7 @@ class HoldAndPlaceHandlers:
         """Backs out to plan again without the failed candidate, or fails as ``grasp_failed``."""
         self._record_attempt(memory, f"grasp failed: {detail}")
         if len(memory.grasp_attempts) >= self._config.max_grasp_attempts:
-            self._fail(memory, t, GRASP_FAILED, detail)
+            self._fail_backing_out(memory, t, GRASP_FAILED, detail)
             return
         memory.log.append((t, f"grasp failed: {detail}; backing out to try another grasp"))
         q_now, _ = self._commanded_q(memory, t)
@@ -138,7 +138,9 @@ class HoldAndPlaceHandlers:
         ``grasp_failed``."""
         self._record_attempt(memory, f"approach blocked: {detail}")
         if len(memory.grasp_attempts) >= self._config.max_grasp_attempts:
-            self._fail(memory, t, GRASP_FAILED, detail)
+            self._fail_backing_out(memory, t, GRASP_FAILED, detail, backout_waypoints(
+                memory.plan, q, memory.q_before_reach, self._base_indices
+            ))
             return
         memory.log.append((t, f"approach blocked: {detail}; backing out to try another grasp"))
         self._replan_after(memory, t, backout_waypoints(
@@ -154,6 +156,24 @@ class HoldAndPlaceHandlers:
         memory.trajectory = self._trajectory(t, waypoints)
         memory.replan_after_s = memory.trajectory.end_time()
         self._set_mode(memory, t, PickMode.PLAN_REACH)
+
+    def _fail_backing_out(self, memory: PickMemory, t: float, reason: str, detail: str,
+                          waypoints: list[np.ndarray] | None = None) -> None:
+        """Fails as ``reason`` with the hand in the bin: the fingers open and the arm backs out
+        (along ``waypoints``; by default out the way in, then back where the reach started), so
+        the pick ends with the arm clear of the shelf, where a work order's next pick starts."""
+        q_now, _ = self._commanded_q(memory, t)
+        if waypoints is None:
+            waypoints = [
+                *retract_waypoints(memory.plan, q_now),
+                *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
+            ]
+        self._fail(memory, t, reason, detail)
+        memory.gripper = memory.gripper.toward(
+            t, memory.plan.grasp.finger_open_m, self._config.close_s
+        )
+        memory.trajectory = self._trajectory(t, waypoints)
+        memory.log.append((t, "backing out of the bin"))
 
     @staticmethod
     def _record_attempt(memory: PickMemory, result: str) -> None:
@@ -283,10 +303,12 @@ class HoldAndPlaceHandlers:
                 t, memory.plan.grasp.finger_open_m, config.release_s / 2
             )
             self._start_place_check(memory, t)
-        elif memory.drop_retries_used:
-            self._fail(memory, t, DROPPED, self._after_retries(memory, detail))
         else:
-            self._fail(memory, t, DROPPED, detail)
+            detail = self._after_retries(memory, detail) if memory.drop_retries_used else detail
+            if mode == PickMode.PLACE:
+                self._fail(memory, t, DROPPED, detail)  # away from the shelf already
+            else:
+                self._fail_backing_out(memory, t, DROPPED, detail)
         return True
 
     def _retry_grasp(self, memory: PickMemory, t: float, detail: str) -> None:

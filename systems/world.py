@@ -44,7 +44,7 @@ from shelfpick.models.shelf import add_shelf, bin_inner_box_W
 
 FLOOR_SIZE_M = (6.0, 6.0, 0.1)
 FLOOR_FRICTION = CoulombFriction(static_friction=0.8, dynamic_friction=0.6)
-FLOOR_POINT_CONTACT_STIFFNESS_N_PER_M = 1.0e6
+FLOOR_POINT_CONTACT_STIFFNESS_N_PER_M = 3.0e4
 FLOOR_HUNT_CROSSLEY_DISSIPATION_S_PER_M = 5.0
 FLOOR_RGBA = Rgba(0.55, 0.52, 0.48, 1.0)
 TOTE_RGBA = Rgba(0.15, 0.35, 0.75, 1.0)
@@ -225,25 +225,35 @@ def _add_items(plant: MultibodyPlant, placed_items: dict[str, list[PlacedItem]])
 
 
 def _add_floor(plant: MultibodyPlant) -> None:
-    # It collides as a half-space (z <= 0) with stiff point contact: an item knocked off fast
-    # stops on it wherever it lands. On the room-sized box it was (default point stiffness), items
-    # sank through, fell on forever and drove the plant to a non-finite state; a hydroelastic
-    # half-space loses an item that passed its surface in one step. It draws as a room-sized box
-    # whose top face is z = 0 (a half-space does not draw).
-    drake_logger = logging.getLogger("drake")
-    level = drake_logger.level
-    # Drake warns that a rigid half-space gets no deformable contact; there is no deformable.
-    drake_logger.setLevel(logging.ERROR)
-    try:
-        plant.RegisterCollisionGeometry(
-            plant.world_body(), RigidTransform(), HalfSpace(), "floor", _floor_point_contact()
-        )
-    finally:
-        drake_logger.setLevel(level)
-    X_WFloorVisual = RigidTransform([0.0, 0.0, -FLOOR_SIZE_M[2] / 2])
-    plant.RegisterVisualGeometry(
-        plant.world_body(), X_WFloorVisual, Box(*FLOOR_SIZE_M), "floor_visual", FLOOR_RGBA.rgba
+    # The floor is a room-sized rigid-hydroelastic box (top face z = 0), as the shelf and the
+    # tote are: an item knocked onto it rests on its face. An item fast enough to pass the box's
+    # top face in one step (it gets no hydroelastic force from inside the box), or thrown past
+    # the room, lands on a point-contact half-space at the box's bottom, and stays finite there.
+    # The floor was that box with default point contact: items sank through it, fell forever
+    # and drove the plant non-finite. (A hydroelastic box much wider than the room goes
+    # non-finite under an item landing far from its center: its faces are single triangles.)
+    plant.RegisterCollisionGeometry(
+        plant.world_body(), RigidTransform([0.0, 0.0, -FLOOR_SIZE_M[2]]), HalfSpace(),
+        "floor_net", _floor_point_contact(),
     )
+    X_WFloor = RigidTransform([0.0, 0.0, -FLOOR_SIZE_M[2] / 2])
+    plant.RegisterCollisionGeometry(
+        plant.world_body(), X_WFloor, Box(*FLOOR_SIZE_M), "floor", _rigid_hydroelastic()
+    )
+    plant.RegisterVisualGeometry(
+        plant.world_body(), X_WFloor, Box(*FLOOR_SIZE_M), "floor_visual", FLOOR_RGBA.rgba
+    )
+
+
+class _NoDeformableHalfSpaceWarning(logging.Filter):
+    """Drops Drake's warning that a rigid half-space gets no deformable contact: the world has
+    no deformable body, and the warning would open every run."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("Rigid (non-deformable) half spaces")
+
+
+logging.getLogger("drake").addFilter(_NoDeformableHalfSpaceWarning())
 
 
 def _add_ordered_place(plant: MultibodyPlant, place: OrderedPlace) -> None:
@@ -274,8 +284,8 @@ def _add_ordered_place(plant: MultibodyPlant, place: OrderedPlace) -> None:
 
 
 def _floor_point_contact() -> ProximityProperties:
-    """Stiff point contact with the floor's friction (a rigid half-space has no hydroelastic
-    contact with a compliant item that passed its surface in one step)."""
+    """Stiff point contact with the floor's friction, for the net below the floor (point contact
+    pushes out an item however deep it went)."""
     properties = ProximityProperties()
     AddContactMaterial(
         dissipation=FLOOR_HUNT_CROSSLEY_DISSIPATION_S_PER_M,

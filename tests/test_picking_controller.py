@@ -292,6 +292,23 @@ def test_fingers_closing_on_nothing_is_grasp_failed(planned):
     memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 30.0)
     assert memory.failure_reason == GRASP_FAILED
     assert len(memory.grasp_attempts) == 2
+    assert_backs_out_of_the_bin(alone, memory)
+
+
+def assert_backs_out_of_the_bin(alone, memory):
+    """A pick that failed with the hand in the bin opens the fingers and backs out to where the
+    reach started, so the world it leaves has the arm clear of the shelf."""
+    t_failed = alone.context.get_time()
+    assert any(entry == "backing out of the bin" for _, entry in memory.log)
+    q_end, _ = sample_trajectory(memory.trajectory, memory.trajectory.end_time())
+    fingers = alone.finger_positions
+    arm = [i for i in range(len(q_end)) if i not in fingers]
+    np.testing.assert_allclose(q_end[arm], memory.q_before_reach[arm], atol=1e-9)
+    assert memory.trajectory.end_time() > t_failed + 0.5
+    command = alone.controller.GetOutputPort("gripper_command")
+    alone.simulator.AdvanceTo(memory.trajectory.end_time())
+    assert alone.controller.memory(alone.context).mode == PickMode.FAILED
+    assert command.Eval(alone.context)[0] == pytest.approx(memory.plan.grasp.finger_open_m)
 
 
 def test_fingers_closing_while_carrying_is_dropped(planned):
@@ -340,6 +357,7 @@ def test_slipped_item_not_found_by_the_retry_is_dropped_not_grasp_failed(planned
     memory = alone.advance_until({PickMode.FAILED, PickMode.LIFT}, 50.0)
     assert memory.failure_reason == DROPPED
     assert "after 1 retry grasp(s) the fingers closed to a 2.0 mm gap" in memory.failure_detail
+    assert_backs_out_of_the_bin(alone, memory)
 
 
 def test_a_slip_on_the_way_to_the_tote_is_dropped_without_a_retry(planned):
@@ -379,6 +397,7 @@ def test_without_retries_a_slip_is_dropped_at_once(planned):
     memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH}, 30.0)
     assert memory.failure_reason == DROPPED
     assert memory.failure_detail == "the finger gap closed from 150.0 to 120.0 mm during LIFT"
+    assert_backs_out_of_the_bin(alone, memory)
     with pytest.raises(ValueError, match="drop_retries"):
         PickingControllerConfig(drop_retries=-1).validate()
 

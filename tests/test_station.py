@@ -190,9 +190,9 @@ def test_desired_state_rejects_a_wrong_size(station):
         humanoid_desired_state(station.plant, station.humanoid, np.zeros(3))
 
 
-def test_an_item_knocked_off_fast_stops_on_the_floor_anywhere(station, scenario):
-    # Thrown down at 30 m/s (6 cm per step) past where the drawn floor ends: it must land, not
-    # tunnel through the floor or fall forever.
+def _thrown_onto_the_floor(station, p_W, v_W, duration_s: float = 1.0):
+    """Where the station's first item is ``duration_s`` after it was thrown from ``p_W`` at
+    ``v_W`` (the robot holding still), and its speed then."""
     plant = station.plant
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
@@ -200,12 +200,26 @@ def test_an_item_knocked_off_fast_stops_on_the_floor_anywhere(station, scenario)
     plant_context = station.plant_context(context)
     name = next(iter(station.items))
     body = station.item_body(name)
-    plant.SetFreeBodyPose(plant_context, body, RigidTransform([8.0, 3.0, 0.3]))
+    plant.SetFreeBodyPose(plant_context, body, RigidTransform(p_W))
     plant.SetFreeBodySpatialVelocity(
-        body, SpatialVelocity(np.zeros(3), np.array([2.0, 0.0, -30.0])), plant_context
+        plant_context, body, SpatialVelocity(np.zeros(3), np.asarray(v_W, dtype=float))
     )
-    simulator.AdvanceTo(1.0)
-    p_W = plant.EvalBodyPoseInWorld(plant_context, body).translation()
+    simulator.AdvanceTo(duration_s)
+    p_end = plant.EvalBodyPoseInWorld(plant_context, body).translation()
+    return name, p_end, item_speed_m_per_s(station, plant_context, name)
+
+
+def test_an_item_knocked_onto_the_floor_rests_on_it(station):
+    name, p_W, speed = _thrown_onto_the_floor(station, [2.0, 1.0, 0.3], [2.0, 0.0, 0.0])
+    half_height_m = item_by_name(station.item_names[name]).dims_m[2] / 2
+    assert p_W[2] == pytest.approx(half_height_m, abs=0.003) and speed < 0.05
+
+
+def test_an_item_thrown_down_fast_stops_below_the_floor_not_forever(station):
+    # At 30 m/s (15 cm per step), past where the room's floor ends, it must stop on the net 10 cm
+    # below (a point contact it may sink into by centimeters), not fall on or go non-finite
+    # (free fall would take it 35 m down in this second).
+    _, p_W, speed = _thrown_onto_the_floor(station, [8.0, 3.0, 0.3], [2.0, 0.0, -30.0])
     assert np.all(np.isfinite(p_W))
-    assert -0.02 < p_W[2] < 0.3, p_W
-    assert item_speed_m_per_s(station, plant_context, name) < 0.5
+    assert -0.3 < p_W[2] < -0.05, p_W
+    assert speed < 0.5
