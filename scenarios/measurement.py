@@ -286,6 +286,7 @@ IN_BIN_MARGIN_M = 0.03
 TOTE_FLOOR_ALLOWANCE_M = 0.02
 TOTE_RIM_ALLOWANCE_M = 0.05
 
+
 def inside_tote(item: str, X_WItem: RigidTransform, place: OrderedPlace) -> bool:
     """Whether catalog item ``item`` posed at ``X_WItem`` lies in the tote (see
     ``TOTE_RIM_ALLOWANCE_M``)."""
