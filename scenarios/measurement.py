@@ -403,7 +403,8 @@ class PickMeasurer:
         """Measures the state in ``context`` (the root context); returns True when the run is
         over (the controller ended and the target came to rest, or the failure was recorded)."""
         systems, t = self._systems, context.get_time()
-        mode = systems.controller.memory(self._ctx(systems.controller, context)).mode
+        memory = systems.controller.memory(self._ctx(systems.controller, context))
+        mode = memory.mode
         self.mode_times.setdefault(mode.name, t)
         revision = float(self._eval(systems.perception.fusion, "map_revision", context)[0])
         fused_now = revision > self._last_revision
@@ -433,9 +434,7 @@ class PickMeasurer:
         if mode == PickMode.FAILED:
             # A pick that failed with its hand in the bin backs out first: the world it leaves
             # (a work order's next pick starts there) has the arm clear of the shelf.
-            motion_end_s = systems.controller.memory(
-                self._ctx(systems.controller, context)).trajectory.end_time()
-            return t >= max(self._done_since + AFTER_FAILURE_S, motion_end_s)
+            return t >= max(self._done_since + AFTER_FAILURE_S, memory.trajectory.end_time())
         self._target_positions.append((t, self._truth(context).p_WCenter))
         at_rest = self.outcome(context).target_at_rest
         return t >= self._done_since + MAX_SETTLE_AFTER_DONE_S or (
