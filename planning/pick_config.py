@@ -14,6 +14,7 @@ from pydrake.math import RigidTransform
 from shelfpick.planning.grasp import GraspConfig
 from shelfpick.planning.grasp_candidates import GraspCandidatesConfig
 from shelfpick.planning.look_around import LocalizationViewsConfig
+from shelfpick.planning.nudge import NudgeConfig
 from shelfpick.planning.reach import ReachConfig
 from shelfpick.planning.unstack import UnstackConfig
 
@@ -81,6 +82,8 @@ class PickingControllerConfig:
             one other item's label.
         unstack: Before the target is planned, an item lying on it is moved aside within the
             bin (it would ride along and fall off the shelf), then the robot looks again.
+        nudge: When no grasp can be planned on a target lying by a side wall, it is dragged
+            away from the wall by its top, then the robot looks again and plans once more.
         grasp: Grasp decision numbers.
         grasp_candidates: The grasp candidates' numbers.
         reach: Reach IK numbers.
@@ -116,6 +119,7 @@ class PickingControllerConfig:
     place_check_grip_vouches: bool = True
     place_check_max_other_fraction: float = 0.5
     unstack: UnstackConfig = dataclasses.field(default_factory=UnstackConfig)
+    nudge: NudgeConfig = dataclasses.field(default_factory=NudgeConfig)
     grasp: GraspConfig = dataclasses.field(default_factory=GraspConfig)
     grasp_candidates: GraspCandidatesConfig = dataclasses.field(
         default_factory=GraspCandidatesConfig
@@ -155,6 +159,7 @@ class PickingControllerConfig:
             raise ValueError(f"{prefix}.speed_fraction must be <= 1, got {self.speed_fraction!r}")
         self.localization_views.validate(f"{prefix}.localization_views")
         self.unstack.validate(f"{prefix}.unstack")
+        self.nudge.validate(f"{prefix}.nudge")
         self.grasp.validate(f"{prefix}.grasp")
         self.grasp_candidates.validate(f"{prefix}.grasp_candidates")
         self.reach.validate(f"{prefix}.reach")

@@ -435,6 +435,7 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "grasp_candidates": memory.grasp_candidates,
         "place_check": memory.place_check,
         "grasp_attempts": memory.grasp_attempts,
+        "nudge_moves": memory.nudge_moves,
         "X_WShelf_estimate": None
         if memory.X_WShelf is None
         else {

@@ -30,6 +30,7 @@ class PickMode(enum.Enum):
     DONE = 8
     FAILED = 9
     DECLUTTER = 10
+    NUDGE = 11
 
 
 class ViewPhase(enum.Enum):
@@ -56,6 +57,16 @@ class DeclutterPhase(enum.Enum):
     MOVE = 2  # lifted, carried sideways inside the bin, lowered
     RELEASE = 3  # the fingers open
     RETRACT = 4  # the hand backs out and the arm returns to the standing posture
+
+
+class NudgePhase(enum.Enum):
+    """Where NUDGE stands: the target is dragged away from a side wall by its top."""
+
+    APPROACH = 0  # the closed fingers on their way in, down onto the item's top
+    PRESS = 1  # pressing, still
+    DRAG = 2  # sideways toward the bin's middle
+    LIFT_OFF = 3  # up off the item and back above where the press began
+    RETRACT = 4  # out of the bin and back to the standing posture
 
 
 SHELF_NOT_FOUND = "shelf_not_found"
@@ -102,6 +113,8 @@ class PickMemory:
             look-around (a declutter move starts another); ``look_search_queue`` the fixed views
             left to search while the target is not found (None before the search).
         declutter_moves: Each declutter move: the item moved, where to, and how it went.
+        nudge_moves: Each nudge of the target away from a wall: why, how far, and how it went
+            (or why it could not be planned).
         walked_to_stance_from: The base's ``[x, y, yaw]`` when the pick began away from its
             stance and walked back to it (a work order's later picks); None when it began there.
         relooks_used: How many times the robot looked around again after a failed grasp whose
@@ -148,6 +161,9 @@ class PickMemory:
     declutter_phase: DeclutterPhase = DeclutterPhase.APPROACH
     declutter_plans: tuple | None = None
     declutter_moves: list[dict] = dataclasses.field(default_factory=list)
+    nudge_phase: NudgePhase = NudgePhase.APPROACH
+    nudge_reach: object | None = None
+    nudge_moves: list[dict] = dataclasses.field(default_factory=list)
     relooks_used: int = 0
     relook_pending: bool = False
     log: list[tuple[float, str]] = dataclasses.field(default_factory=list)
@@ -171,6 +187,6 @@ class PickMemory:
 
 __all__ = [
     "BELIEVED_IN_BIN", "BELIEVED_IN_TOTE", "BELIEVED_OUTSIDE", "DROPPED", "FAILURE_REASONS",
-    "GRASP_FAILED", "PLACE_FAILED", "DeclutterPhase", "PickMemory",
+    "GRASP_FAILED", "PLACE_FAILED", "DeclutterPhase", "NudgePhase", "PickMemory",
     "PickMode", "PlacePhase", "SHELF_NOT_FOUND", "TARGET_NOT_FOUND", "ViewPhase",
 ]

@@ -2,7 +2,8 @@
 
 Modes (a :class:`PickMode` in abstract state)::
 
-    LOCALIZE_SHELF -> LOOK_AROUND [-> DECLUTTER -> LOOK_AROUND] -> PLAN_REACH -> APPROACH -> GRASP
+    LOCALIZE_SHELF -> LOOK_AROUND [-> DECLUTTER -> LOOK_AROUND] -> PLAN_REACH [-> NUDGE ->
+    LOOK_AROUND -> PLAN_REACH] -> APPROACH -> GRASP
     -> LIFT -> RETRACT -> PLACE -> DONE, or FAILED with a reason (``FAILURE_REASONS``)
 
 * LOCALIZE_SHELF: look at the shelf's checkerboard until ``shelf_status`` has an estimate.
@@ -13,6 +14,9 @@ Modes (a :class:`PickMode` in abstract state)::
 * DECLUTTER (active mode, the target not found): the item hiding the most of the unseen bin is
   moved aside within the bin, then the look-around starts again
   (:mod:`shelfpick.systems.declutter_handlers`).
+* NUDGE (no grasp planned on a target by a side wall): the closed fingertips drag it away from
+  the wall by its top, then the robot looks around again on a new map and plans once more
+  (:mod:`shelfpick.systems.nudge_handlers`).
 * PLAN_REACH: the grasp candidates on the target's fitted model (``target_fit``, with the other
   items' voxels ``obstacle_points_W``), else the segment (``target_points_W``, ``centroid_W``),
   through the reach IK on a planning model with the estimated shelf (``planning/pick_plan.py``).
@@ -89,6 +93,7 @@ from shelfpick.planning.trajectories import (
 from shelfpick.stage_timer import stage
 from shelfpick.systems.active_look import ActiveLookHandlers, camera_rays_C
 from shelfpick.systems.declutter_handlers import DeclutterHandlers
+from shelfpick.systems.nudge_handlers import NudgeHandlers
 from shelfpick.systems.pick_hold_handlers import HoldAndPlaceHandlers
 from shelfpick.systems.pick_memory import (
     BELIEVED_IN_BIN,
@@ -112,7 +117,8 @@ _FINGERS = {"left": LEFT_FINGER_JOINTS, "right": RIGHT_FINGER_JOINTS}
 AWAY_FROM_STANCE_TOLERANCE = 0.01
 
 
-class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandlers, LeafSystem):
+class PickingController(ActiveLookHandlers, DeclutterHandlers, NudgeHandlers, HoldAndPlaceHandlers,
+                        LeafSystem):
     """The pick's state machine (see the module docstring).
 
     Args:
@@ -201,6 +207,7 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
             PickMode.RETRACT: self._handle_retract,
             PickMode.PLACE: self._handle_place,
             PickMode.DECLUTTER: self._handle_declutter,
+            PickMode.NUDGE: self._handle_nudge,
             PickMode.DONE: self._handle_finished,
             PickMode.FAILED: self._handle_finished,
         }
@@ -471,7 +478,8 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, HoldAndPlaceHandl
                 )
         except ReachPlanError as error:
             memory.grasp_candidates = [candidate.record() for candidate in error.candidates]
-            self._fail(memory, t, error.reason, error.detail)
+            if not self._start_nudge(context, memory, t, error, target_box):
+                self._fail(memory, t, error.reason, error.detail)
             return
         memory.grasp_candidates = [candidate.record() for candidate in plan.candidates]
         if memory.q_before_reach is None:

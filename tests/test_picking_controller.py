@@ -64,14 +64,14 @@ class Alone:
     puts them."""
 
     def __init__(self, config, points_W=None, centroid_W=None, status=None, look_around=None,
-                 track=True, **controller_kwargs):
+                 track=True, target_bin="bin_I", **controller_kwargs):
         plant = MultibodyPlant(0.0)
         humanoid = add_humanoid(plant)
         plant.Finalize()
         self.plant, self.humanoid = plant, humanoid
         self.controller = PickingController(
             config,
-            target_bin="bin_I",
+            target_bin=target_bin,
             ordered_place=OrderedPlace(),
             look_around=look_around,
             plant=plant,

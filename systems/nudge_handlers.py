@@ -1,0 +1,144 @@
+"""The PickingController's nudge (NUDGE): a mixin of
+:class:`shelfpick.systems.picking_controller.PickingController`.
+
+When no grasp on the target's fitted model can be planned (``reach_infeasible``) and the model
+lies by a side wall, the target is dragged away from the wall by its top
+(:func:`shelfpick.planning.nudge.plan_nudge`): the closed fingertips come in through the
+opening, press on its top, move toward the bin's middle, lift off and back out; the arm returns
+to the standing posture, the map starts anew (``map_epoch``: the item is no longer where the old
+map saw it), the robot looks around again and plans the pick once more. At most
+``nudge.max_moves`` per pick. Each is recorded in ``PickMemory.nudge_moves`` (why, the wall gap,
+the shift, the arm, and ``moved``; or ``not_planned`` and why); the robot cannot feel whether
+the item followed the fingertips, so the record says only what was done, and the new map says
+where the item is.
+"""
+
+import numpy as np
+from pydrake.systems.framework import Context
+
+from shelfpick.models.catalog import item_by_label
+from shelfpick.models.humanoid import SQUAT_JOINT
+from shelfpick.planning.grasp import choose_arm
+from shelfpick.planning.nudge import NOT_BY_A_WALL, plan_nudge, plan_nudge_reach
+from shelfpick.planning.pick_plan import (
+    approach_waypoints,
+    base_pose_W,
+    blocked_approach_detail,
+    retract_waypoints,
+    with_base_of,
+)
+from shelfpick.planning.reach import REACH_INFEASIBLE, ReachPlanError, build_planning_model
+from shelfpick.planning.trajectories import GripperRamp
+from shelfpick.stage_timer import stage
+from shelfpick.systems.pick_memory import NudgePhase, PickMemory, PickMode
+
+_PRESS_SETTLE_S = 0.3
+
+
+class NudgeHandlers:
+    """NUDGE (see the module docstring)."""
+
+    def _start_nudge(self, context: Context, memory: PickMemory, t: float, error: ReachPlanError,
+                     target_box) -> bool:
+        """After ``error`` (no grasp planned): plans and starts the nudge of ``target_box``;
+        True when it started, False when none is wanted or it cannot be planned (recorded)."""
+        config = self._config.nudge
+        if (error.reason != REACH_INFEASIBLE or target_box is None
+                or len(memory.nudge_moves) >= config.max_moves):
+            return False
+        _, obstacles_W = self._target_box(context)
+        mass_kg = None if self._target_label is None else item_by_label(
+            self._target_label).mass_kg
+        plans = plan_nudge(target_box, memory.X_WShelf, self._target_bin, obstacles_W, config,
+                           self._config.grasp, item_mass_kg=mass_kg)
+        if isinstance(plans, str):
+            if plans != NOT_BY_A_WALL:
+                memory.nudge_moves = [*memory.nudge_moves, {
+                    "t": t, "outcome": "not_planned", "detail": plans,
+                }]
+                memory.log.append((t, f"nudge not planned: {plans}"))
+            return False
+        move = {"t": t, "why": error.detail[:300], **plans[0].record()}
+        memory.nudge_moves = [*memory.nudge_moves, move]
+        if memory.q_standing is None:
+            # The fixed look-around ends at its last view: the nudge starts and ends there.
+            memory.q_standing = np.array(self._commanded_q(memory, t)[0])
+        q_view, _ = self._commanded_q(memory, t)
+        q_plan = with_base_of(q_view, memory.q_standing, self._base_indices)
+        q_plan[self._index[SQUAT_JOINT]] = 0.0
+        near = choose_arm(target_box.X_WItem.translation(),
+                          base_pose_W(q_plan, self._base_indices))
+        arms = [near, "left" if near == "right" else "right"]
+        try:
+            with stage("ik_planning"):
+                reach = plan_nudge_reach(
+                    build_planning_model(memory.X_WShelf, self._ordered_place), q_plan, plans,
+                    arms, self._base_indices, config, self._config.reach,
+                )
+        except ReachPlanError as failed:
+            move.update(outcome="not_planned", detail=failed.detail[:600])
+            memory.log.append((t, f"nudge not planned: {failed.detail[:200]}"))
+            return False
+        move.update(reach.plan.record(), arm=reach.take.arm)
+        memory.nudge_reach = reach
+        memory.plan, memory.arm = reach.take, reach.take.arm
+        memory.gripper = GripperRamp.hold(0.0)
+        self._set_mode(memory, t, PickMode.NUDGE)
+        memory.nudge_phase = NudgePhase.APPROACH
+        memory.log.append((t, f"nudge: the target {move['wall_gap_m'] * 1000:.0f} mm from the "
+                              f"{move['wall_side']} wall, moving it by {move['shift_W_m']} m"))
+        memory.trajectory = self._trajectory(
+            t, [q_view, *approach_waypoints(reach.take, q_plan, self._base_indices)]
+        )
+        return True
+
+    def _handle_nudge(self, context: Context, memory: PickMemory, t: float, q: np.ndarray):
+        reach = memory.nudge_reach
+        phase = memory.nudge_phase
+        if t < memory.trajectory.end_time():
+            return
+        q_now, _ = self._commanded_q(memory, t)
+        if phase == NudgePhase.APPROACH:
+            blocked = blocked_approach_detail(self._tool_position_W(q, memory.arm), reach.take,
+                                              self._config.arrival_tolerance_m)
+            if blocked:
+                # Dragging from there would push whatever holds the hand back.
+                self._end_nudge(memory, f"blocked: {blocked}")
+                memory.nudge_phase = NudgePhase.RETRACT
+                memory.trajectory = self._trajectory(t, self._nudge_way_out(memory, q))
+                return
+            memory.nudge_phase, memory.phase_start_s = NudgePhase.PRESS, t
+        elif phase == NudgePhase.PRESS and t >= memory.phase_start_s + _PRESS_SETTLE_S:
+            memory.nudge_phase = NudgePhase.DRAG
+            memory.trajectory = self._trajectory(t, [q_now, *reach.q_drag])
+        elif phase == NudgePhase.DRAG:
+            memory.nudge_phase = NudgePhase.LIFT_OFF
+            memory.trajectory = self._trajectory(
+                t, [q_now, reach.q_lift_off, reach.take.q_approach[-1]]
+            )
+        elif phase == NudgePhase.LIFT_OFF:
+            memory.nudge_phase = NudgePhase.RETRACT
+            self._end_nudge(memory, "moved")
+            memory.trajectory = self._trajectory(t, self._nudge_way_out(memory, q_now))
+        elif phase == NudgePhase.RETRACT:
+            move = memory.nudge_moves[-1]
+            memory.plan, memory.nudge_reach = None, None
+            if move["outcome"] != "moved":
+                self._fail(memory, t, REACH_INFEASIBLE,
+                           f"{move['why']}; the nudge away from the wall was {move['outcome']}")
+                return
+            memory.log.append((t, "nudge done: looking again on a new map"))
+            # The item is not where the map saw it: the map fusion starts a new one.
+            memory.relooks_used += 1
+            self._enter_look_around(context, memory, t)
+
+    @staticmethod
+    def _end_nudge(memory: PickMemory, outcome: str) -> None:
+        memory.nudge_moves = [*memory.nudge_moves[:-1],
+                              {**memory.nudge_moves[-1], "outcome": outcome}]
+
+    def _nudge_way_out(self, memory: PickMemory, q_from: np.ndarray) -> list[np.ndarray]:
+        """Out of the bin along the way in, then back to the standing posture."""
+        q_out = retract_waypoints(memory.nudge_reach.take, q_from)
+        q_home = with_base_of(memory.q_standing, q_out[-1], self._base_indices)
+        return [*q_out, q_home, memory.q_standing]
