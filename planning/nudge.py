@@ -76,9 +76,9 @@ class NudgeConfig:
     min_shift_m: float = 0.015
     min_gap_after_m: float = 0.024
     max_shift_m: float = 0.08
-    pitches_deg: list[float] = dataclasses.field(default_factory=lambda: [50.0, 30.0])
+    pitches_deg: list[float] = dataclasses.field(default_factory=lambda: [50.0, 30.0, 20.0])
     press_depth_m: float = 0.006
-    hover_m: float = 0.03
+    hover_m: float = 0.015
     top_margin_m: float = 0.01
     wall_clearance_m: float = 0.012
     obstacle_clearance_m: float = 0.01
