@@ -38,15 +38,15 @@ _PRESS_SETTLE_S = 0.3
 class NudgeHandlers:
     """NUDGE (see the module docstring)."""
 
-    def _start_nudge(self, context: Context, memory: PickMemory, t: float, error: ReachPlanError,
-                     target_box) -> bool:
-        """After ``error`` (no grasp planned): plans and starts the nudge of ``target_box``;
-        True when it started, False when none is wanted or it cannot be planned (recorded)."""
+    def _start_nudge(self, memory: PickMemory, t: float, error: ReachPlanError, target_box,
+                     obstacles_W) -> bool:
+        """After ``error`` (no grasp planned): plans and starts the nudge of ``target_box`` (the
+        fitted model; ``obstacles_W`` the other items' voxels); True when it started, False when
+        none is wanted or it cannot be planned (recorded)."""
         config = self._config.nudge
         if (error.reason != REACH_INFEASIBLE or target_box is None
                 or len(memory.nudge_moves) >= config.max_moves):
             return False
-        _, obstacles_W = self._target_box(context)
         mass_kg = None if self._target_label is None else item_by_label(
             self._target_label).mass_kg
         plans = plan_nudge(target_box, memory.X_WShelf, self._target_bin, obstacles_W, config,

@@ -12,6 +12,7 @@ from pydrake.math import RigidTransform
 from pydrake.trajectories import PiecewisePolynomial
 
 from shelfpick.planning.look_around import Viewpoint
+from shelfpick.planning.nudge import NudgeReach
 from shelfpick.planning.reach import REACH_INFEASIBLE, ReachPlan
 from shelfpick.planning.trajectories import GripperRamp
 
@@ -162,7 +163,7 @@ class PickMemory:
     declutter_plans: tuple | None = None
     declutter_moves: list[dict] = dataclasses.field(default_factory=list)
     nudge_phase: NudgePhase = NudgePhase.APPROACH
-    nudge_reach: object | None = None
+    nudge_reach: NudgeReach | None = None
     nudge_moves: list[dict] = dataclasses.field(default_factory=list)
     relooks_used: int = 0
     relook_pending: bool = False

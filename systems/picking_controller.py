@@ -478,7 +478,7 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, NudgeHandlers, Ho
                 )
         except ReachPlanError as error:
             memory.grasp_candidates = [candidate.record() for candidate in error.candidates]
-            if not self._start_nudge(context, memory, t, error, target_box):
+            if not self._start_nudge(memory, t, error, target_box, obstacles_W):
                 self._fail(memory, t, error.reason, error.detail)
             return
         memory.grasp_candidates = [candidate.record() for candidate in plan.candidates]
