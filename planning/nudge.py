@@ -355,7 +355,8 @@ class NudgeReach:
         plan: The nudge it realizes.
         take: The way in to the press (``q_pregrasp``, ``q_approach`` ending above the press,
             ``q_grasp`` pressing) and back out (``q_retract``).
-        q_drag: The drag's postures, the last with the fingertips where the item is to go.
+        q_drag: The drag's postures, the last with the fingertips where the item is to go (the
+            base stands still through them).
         q_lift_off: The fingertips lifted off there, at the height they came in at.
     """
 
@@ -372,8 +373,9 @@ def plan_nudge_reach(
     """The postures of the first of ``plans`` (and ``arms``, in order) the reach IK finds.
 
     The press is reached as a grasp is (its way in through the opening, the path checked
-    against the shelf); the drag and the lift-off move the arm alone, each posture from the one
-    before, so the hand moves the short way it is meant to, not into another arm shape.
+    against the shelf); the drag and the lift-off move the arm (and the torso where the arm
+    alone cannot), never the base, each posture from the one before, so the hand moves the
+    short way it is meant to, not into another arm shape.
 
     Raises:
         ReachPlanError: ``reach_infeasible`` naming what failed for each pitch and arm.
@@ -404,20 +406,31 @@ def _drag_postures(
     q_drag = []
     for k in range(1, config.drag_waypoints + 1):
         p_W = X_WPress.translation() + plan.shift_W * (k / config.drag_waypoints)
-        q_previous = solve_tool_pose(
-            model, q_previous, take.arm, RigidTransform(X_WPress.rotation(), p_W), reach_config,
-            q_seeds=[q_previous], move_base=False, move_torso=False, allow_flip=False,
-            what=f"drag posture {k}/{config.drag_waypoints}",
-        )
+        q_previous = _next_posture(model, q_previous, take.arm,
+                                   RigidTransform(X_WPress.rotation(), p_W), reach_config,
+                                   f"drag posture {k}/{config.drag_waypoints}")
         q_drag.append(q_previous)
     p_lift_W = X_WPress.translation() + plan.shift_W
     p_lift_W[2] = take.grasp.p_WToolAbove[2]
-    q_lift_off = solve_tool_pose(
-        model, q_previous, take.arm, RigidTransform(X_WPress.rotation(), p_lift_W), reach_config,
-        q_seeds=[q_previous], move_base=False, move_torso=False, allow_flip=False,
-        what="lift-off posture",
-    )
+    q_lift_off = _next_posture(model, q_previous, take.arm,
+                               RigidTransform(X_WPress.rotation(), p_lift_W), reach_config,
+                               "lift-off posture")
     return q_drag, q_lift_off
+
+
+def _next_posture(model: PlanningModel, q_previous: np.ndarray, arm: str,
+                  X_WTool: RigidTransform, reach_config: ReachConfig | None, what: str):
+    """The posture a short move of the hand away: the arm alone from ``q_previous``, else with
+    the squat and the waist too (an arm stretched across to the wall may need the torso's
+    lean); never a step of the base with the hand on the item."""
+    try:
+        return solve_tool_pose(model, q_previous, arm, X_WTool, reach_config,
+                               q_seeds=[q_previous], move_base=False, move_torso=False,
+                               allow_flip=False, what=what)
+    except ReachPlanError:
+        return solve_tool_pose(model, q_previous, arm, X_WTool, reach_config,
+                               q_seeds=[q_previous], move_base=False, move_torso=True,
+                               allow_flip=False, what=what)
 
 
 __all__ = [

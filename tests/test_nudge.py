@@ -132,16 +132,12 @@ def test_the_reach_presses_and_drags_the_fingertips_as_planned():
     X_WPress = model.tool_pose(reach.take.q_grasp, arm)
     planned = reach.plan.press.X_WToolGrasp
     assert np.linalg.norm(X_WPress.translation() - planned.translation()) < 0.004
-    # The drag moves the tool by the planned shift at the press's height, the arm alone.
+    # The drag moves the tool by the planned shift at the press's height; the base stands.
     X_WDragged = model.tool_pose(reach.q_drag[-1], arm)
     moved = X_WDragged.translation() - X_WPress.translation()
     assert np.linalg.norm(moved - reach.plan.shift_W) < 0.005
-    moving = [k for k in range(len(q))
-              if abs(reach.q_drag[-1][k] - reach.take.q_grasp[k]) > 1e-9]
-    names = {plant.get_joint(j).name() for j in plant.GetJointIndices(humanoid)
-             if plant.get_joint(j).num_positions() == 1
-             and plant.get_joint(j).position_start() in moving}
-    assert names and all(name.startswith(f"{arm}_") for name in names), names
+    for q_drag in reach.q_drag:
+        assert np.array_equal(q_drag[base], reach.take.q_grasp[base])
     # The lift-off raises the fingertips off the item where the drag left them.
     lifted = model.tool_pose(reach.q_lift_off, arm).translation()
     assert lifted[2] > X_WDragged.translation()[2] + 0.01
