@@ -8,9 +8,9 @@ opening, press on its top, move toward the bin's middle, lift off and back out; 
 to the standing posture, the map starts anew (``map_epoch``: the item is no longer where the old
 map saw it), the robot looks around again and plans the pick once more. At most
 ``nudge.max_moves`` per pick. Each is recorded in ``PickMemory.nudge_moves`` (why, the wall gap,
-the shift, the arm, and ``moved``; or ``not_planned`` and why); the robot cannot feel whether
-the item followed the fingertips, so the record says only what was done, and the new map says
-where the item is.
+the shift, the arm, and ``moved``; or ``blocked`` or ``not_planned`` and why). The fingers
+cannot feel whether the item followed them; the new map can: at the next plan the record gets
+``fit_moved_W_m``, how far the fitted model moved from where it was before the nudge.
 """
 
 import numpy as np
@@ -58,7 +58,8 @@ class NudgeHandlers:
                 }]
                 memory.log.append((t, f"nudge not planned: {plans}"))
             return False
-        move = {"t": t, "why": error.detail[:300], **plans[0].record()}
+        move = {"t": t, "why": error.detail[:300], **plans[0].record(),
+                "p_WTargetFit_before": np.round(target_box.X_WItem.translation(), 4).tolist()}
         memory.nudge_moves = [*memory.nudge_moves, move]
         if memory.q_standing is None:
             # The fixed look-around ends at its last view: the nudge starts and ends there.
@@ -131,6 +132,21 @@ class NudgeHandlers:
             # The item is not where the map saw it: the map fusion starts a new one.
             memory.relooks_used += 1
             self._enter_look_around(context, memory, t)
+
+    @staticmethod
+    def _record_nudge_result(memory: PickMemory, target_box) -> None:
+        """At the plan after a nudge: how far the fitted model (the new map's) moved, the robot's
+        own word on whether the item followed the fingertips (None when nothing was fitted)."""
+        if not memory.nudge_moves:
+            return
+        move = memory.nudge_moves[-1]
+        if move.get("outcome") != "moved" or "fit_moved_W_m" in move:
+            return
+        moved = None
+        if target_box is not None:
+            moved = np.round(target_box.X_WItem.translation()
+                             - np.asarray(move["p_WTargetFit_before"]), 4).tolist()
+        memory.nudge_moves = [*memory.nudge_moves[:-1], {**move, "fit_moved_W_m": moved}]
 
     @staticmethod
     def _end_nudge(memory: PickMemory, outcome: str) -> None:

@@ -466,6 +466,7 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, NudgeHandlers, Ho
             q_now = with_base_of(q_view, memory.q_standing, self._base_indices)
             q_now[self._index[SQUAT_JOINT]] = 0.0
         target_box, obstacles_W = self._target_box(context)
+        self._record_nudge_result(memory, target_box)
         config = self._config
         try:
             with stage("ik_planning"):

@@ -179,5 +179,7 @@ def test_the_controller_nudges_a_target_no_grasp_fits_then_looks_again_and_plans
     memory = alone.advance_until({PickMode.FAILED, PickMode.APPROACH}, 65.0)
     assert memory.mode == PickMode.FAILED and memory.failure_reason == "reach_infeasible"
     assert len(memory.nudge_moves) == 1
+    # The robot's own word on the move: the (fixed) map's fit did not move.
+    assert memory.nudge_moves[0]["fit_moved_W_m"] == pytest.approx([0.0, 0.0, 0.0])
     modes = [entry for _, entry in memory.log if entry in PickMode.__members__]
     assert modes[-5:] == ["PLAN_REACH", "NUDGE", "LOOK_AROUND", "PLAN_REACH", "FAILED"]
