@@ -323,28 +323,29 @@ def _clear_shift_Bin(
 def _voxels_where_it_goes(obstacles_Bin: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                           shift_Bin: np.ndarray, config: NudgeConfig) -> int:
     """Other items' voxels inside the item's box swept by ``shift_Bin`` (with the clearance)."""
-    if not len(obstacles_Bin):
-        return 0
     clearance = config.obstacle_clearance_m
     lo = np.minimum(lower, lower + shift_Bin) - clearance
     hi = np.maximum(upper, upper + shift_Bin) + clearance
     lo[2], hi[2] = lower[2] + 0.005, upper[2] + clearance
-    inside = np.all((obstacles_Bin >= lo) & (obstacles_Bin <= hi), axis=1)
-    return int(inside.sum())
+    return _count_inside(obstacles_Bin, lo, hi)
 
 
 def _voxels_on_way_in(obstacles_Bin: np.ndarray, p_low_above: np.ndarray, front_x: float,
                       config: NudgeConfig) -> int:
     """Other items' voxels in the corridor the fingertips pass through from the opening to above
     the press (the fingers and the palm above them, the palm's thickness wide)."""
-    if not len(obstacles_Bin):
-        return 0
     half_width = PALM_SIZE_M[0] / 2 + config.obstacle_clearance_m
     lo = np.array([p_low_above[0], p_low_above[1] - half_width,
                    p_low_above[2] - config.obstacle_clearance_m])
     hi = np.array([front_x, p_low_above[1] + half_width, p_low_above[2] + PALM_SIZE_M[1]])
-    inside = np.all((obstacles_Bin >= lo) & (obstacles_Bin <= hi), axis=1)
-    return int(inside.sum())
+    return _count_inside(obstacles_Bin, lo, hi)
+
+
+def _count_inside(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> int:
+    """How many of the (K, 3) ``points`` lie in the axis-aligned box ``lo``..``hi``."""
+    if not len(points):
+        return 0
+    return int(np.all((points >= lo) & (points <= hi), axis=1).sum())
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,7 +24,6 @@ import numpy as np
 from pydrake.systems.framework import Context
 
 from shelfpick.models.catalog import BACKGROUND_LABEL
-from shelfpick.models.humanoid import SQUAT_JOINT
 from shelfpick.perception.label_map import NO_LABEL
 from shelfpick.planning.declutter import (
     find_occluder,
@@ -38,8 +37,6 @@ from shelfpick.planning.pick_plan import (
     check_plan_path,
     plan_pick,
     planned_candidate_name,
-    retract_waypoints,
-    with_base_of,
 )
 from shelfpick.planning.reach import ReachPlanError, build_planning_model
 from shelfpick.planning.reach_plan import plan_reach
@@ -127,9 +124,7 @@ class DeclutterHandlers:
         move.update(occluder.record())
         others = (labels != NO_LABEL) & (labels != BACKGROUND_LABEL) & (labels != occluder.label)
         obstacles_W = label_map.grid.centers_W(np.flatnonzero(others))
-        q_plan = with_base_of(self._commanded_q(memory, t)[0], memory.q_standing,
-                              self._base_indices)
-        q_plan[self._index[SQUAT_JOINT]] = 0.0  # standing tall, as the target's plan starts
+        q_plan = self._at_standing_point(memory, self._commanded_q(memory, t)[0])
         model = build_planning_model(memory.X_WShelf, self._ordered_place)
         tried: set[str] = set()
         failures = []
@@ -217,9 +212,7 @@ class DeclutterHandlers:
         elif phase == DeclutterPhase.RELEASE and t >= memory.phase_start_s + config.release_s:
             memory.declutter_phase, memory.phase_start_s = DeclutterPhase.RETRACT, t
             q_now, _ = self._commanded_q(memory, t)
-            q_out = retract_waypoints(put, q_now)
-            q_home = with_base_of(memory.q_standing, q_out[-1], self._base_indices)
-            memory.trajectory = self._trajectory(t, [*q_out, q_home, memory.q_standing])
+            memory.trajectory = self._trajectory(t, self._back_to_standing(memory, put, q_now))
         elif phase == DeclutterPhase.RETRACT and t >= memory.trajectory.end_time():
             # Fingers closed to nothing carried nothing: the item is where it was.
             held = memory.declutter_moves[-1]["finger_gap_m"] > config.empty_gap_m

@@ -17,15 +17,12 @@ import numpy as np
 from pydrake.systems.framework import Context
 
 from shelfpick.models.catalog import item_by_label
-from shelfpick.models.humanoid import SQUAT_JOINT
 from shelfpick.planning.grasp import choose_arm
 from shelfpick.planning.nudge import NOT_BY_A_WALL, plan_nudge, plan_nudge_reach
 from shelfpick.planning.pick_plan import (
     approach_waypoints,
     base_pose_W,
     blocked_approach_detail,
-    retract_waypoints,
-    with_base_of,
 )
 from shelfpick.planning.reach import REACH_INFEASIBLE, ReachPlanError, build_planning_model
 from shelfpick.planning.trajectories import GripperRamp
@@ -65,8 +62,7 @@ class NudgeHandlers:
             # The fixed look-around ends at its last view: the nudge starts and ends there.
             memory.q_standing = np.array(self._commanded_q(memory, t)[0])
         q_view, _ = self._commanded_q(memory, t)
-        q_plan = with_base_of(q_view, memory.q_standing, self._base_indices)
-        q_plan[self._index[SQUAT_JOINT]] = 0.0
+        q_plan = self._at_standing_point(memory, q_view)
         near = choose_arm(target_box.X_WItem.translation(),
                           base_pose_W(q_plan, self._base_indices))
         arms = [near, "left" if near == "right" else "right"]
@@ -106,7 +102,9 @@ class NudgeHandlers:
                 # Dragging from there would push whatever holds the hand back.
                 self._end_nudge(memory, f"blocked: {blocked}")
                 memory.nudge_phase = NudgePhase.RETRACT
-                memory.trajectory = self._trajectory(t, self._nudge_way_out(memory, q))
+                memory.trajectory = self._trajectory(
+                    t, self._back_to_standing(memory, reach.take, q)
+                )
                 return
             memory.nudge_phase, memory.phase_start_s = NudgePhase.PRESS, t
         elif phase == NudgePhase.PRESS and t >= memory.phase_start_s + _PRESS_SETTLE_S:
@@ -120,7 +118,9 @@ class NudgeHandlers:
         elif phase == NudgePhase.LIFT_OFF:
             memory.nudge_phase = NudgePhase.RETRACT
             self._end_nudge(memory, "moved")
-            memory.trajectory = self._trajectory(t, self._nudge_way_out(memory, q_now))
+            memory.trajectory = self._trajectory(
+                t, self._back_to_standing(memory, reach.take, q_now)
+            )
         elif phase == NudgePhase.RETRACT:
             move = memory.nudge_moves[-1]
             memory.plan, memory.nudge_reach = None, None
@@ -152,9 +152,3 @@ class NudgeHandlers:
     def _end_nudge(memory: PickMemory, outcome: str) -> None:
         memory.nudge_moves = [*memory.nudge_moves[:-1],
                               {**memory.nudge_moves[-1], "outcome": outcome}]
-
-    def _nudge_way_out(self, memory: PickMemory, q_from: np.ndarray) -> list[np.ndarray]:
-        """Out of the bin along the way in, then back to the standing posture."""
-        q_out = retract_waypoints(memory.nudge_reach.take, q_from)
-        q_home = with_base_of(memory.q_standing, q_out[-1], self._base_indices)
-        return [*q_out, q_home, memory.q_standing]

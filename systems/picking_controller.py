@@ -80,6 +80,7 @@ from shelfpick.planning.pick_plan import (
     missing_target_detail,
     plan_pick,
     planned_candidate_name,
+    retract_waypoints,
     target_points_array,
     with_base_of,
 )
@@ -291,6 +292,20 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, NudgeHandlers, Ho
             speed_fraction=self._config.speed_fraction,
         )
 
+    def _at_standing_point(self, memory: PickMemory, q: np.ndarray) -> np.ndarray:
+        """``q`` with the base where the robot stood to look (``memory.q_standing``), standing
+        tall: where a plan (the target's, a declutter move's, a nudge's) starts."""
+        q_plan = with_base_of(q, memory.q_standing, self._base_indices)
+        q_plan[self._index[SQUAT_JOINT]] = 0.0
+        return q_plan
+
+    def _back_to_standing(self, memory: PickMemory, plan, q_from: np.ndarray) -> list[np.ndarray]:
+        """From ``q_from`` (the hand in the bin) out along ``plan``'s way in, then back to the
+        standing posture ``memory.q_standing``."""
+        q_out = retract_waypoints(plan, q_from)
+        q_home = with_base_of(memory.q_standing, q_out[-1], self._base_indices)
+        return [*q_out, q_home, memory.q_standing]
+
     def _commanded_q(self, memory: PickMemory, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The commanded posture and velocity at ``t``: the trajectory's, with the picking arm's
         fingers at the gripper command once there is a plan."""
@@ -463,8 +478,7 @@ class PickingController(ActiveLookHandlers, DeclutterHandlers, NudgeHandlers, Ho
         q_view, _ = self._commanded_q(memory, t)
         q_now = q_view
         if memory.q_standing is not None:
-            q_now = with_base_of(q_view, memory.q_standing, self._base_indices)
-            q_now[self._index[SQUAT_JOINT]] = 0.0
+            q_now = self._at_standing_point(memory, q_view)
         target_box, obstacles_W = self._target_box(context)
         self._record_nudge_result(memory, target_box)
         config = self._config
