@@ -324,8 +324,9 @@ def grasp_candidates(
         score -= config.blocked_voxel_penalty * blocked
         if decision is not None:
             score -= config.width_penalty_per_m * decision.item_width_m
-            if decision.way_voxels > config.max_blocked_voxels:
-                score -= config.blocked_way_penalty
+            excess = decision.way_voxels - config.max_blocked_voxels
+            if excess > 0:
+                score -= config.blocked_way_penalty + config.way_voxel_penalty * excess
         if not refused and blocked > config.max_blocked_voxels:
             refused = f"{blocked} voxels of another item in the open hand's way at the grasp"
         if not refused and decision is not None:

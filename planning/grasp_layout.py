@@ -73,6 +73,9 @@ class GraspCandidatesConfig:
         blocked_way_penalty: Score lost by a candidate whose hand on its way in, or the item it
             carries out, meets more than ``max_blocked_voxels`` even as high as the hand may
             enter (it pushes a neighbour in front; still tried when nothing better is left).
+        way_voxel_penalty: Score lost, besides ``blocked_way_penalty``, per voxel the way in
+            meets beyond ``max_blocked_voxels``: a hand that would shove a whole neighbour
+            along loses to one that grazes a few of its voxels.
         top_fingertip_floor_clearance_m: A top pinch's fingertips stay this far above the floor.
         ceiling_clearance_m: Room kept between the forearm and the bin's ceiling.
         min_pad_contact_m: Where a pad meets the item's side must be at least this wide in
@@ -96,6 +99,7 @@ class GraspCandidatesConfig:
     blocked_voxel_penalty: float = 0.05
     max_blocked_voxels: int = 10
     blocked_way_penalty: float = 0.5
+    way_voxel_penalty: float = 0.002
     top_fingertip_floor_clearance_m: float = 0.008
     ceiling_clearance_m: float = 0.0
     min_pad_contact_m: float = 0.005

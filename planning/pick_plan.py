@@ -410,9 +410,21 @@ def lift_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:
     return [q_now, plan.q_lift]
 
 
-def retract_waypoints(plan: ReachPlan, q_now: np.ndarray) -> list[np.ndarray]:
-    """Out of the bin back along the way in, to the pre-grasp posture outside it."""
-    return [q_now, *reversed(plan.q_approach[:-1]), plan.q_retract]
+def retract_waypoints(
+    plan: ReachPlan, q_now: np.ndarray, from_grasp: bool = False
+) -> list[np.ndarray]:
+    """Out of the bin back along the way in, to the pre-grasp posture outside it.
+
+    Args:
+        plan: The plan whose way in the hand backs out along.
+        q_now: Where the arm stands now: lifted (``plan.q_lift``) or on the way out.
+        from_grasp: The hand stands at (or below the lift of) the grasp, its fingers open on
+            an item it does not hold: it rises straight up to the lift first, the way it came
+            down, so the open fingers slide up off the item and its neighbours instead of
+            raking them toward the opening on a slanted way out.
+    """
+    rise = [plan.q_lift] if from_grasp else []
+    return [q_now, *rise, *reversed(plan.q_approach[:-1]), plan.q_retract]
 
 
 def carry_waypoints(

@@ -128,7 +128,7 @@ class HoldAndPlaceHandlers:
         # Out of the bin, then back where the first plan started: a posture the next plan's way
         # in is checked from (from the failed pre-grasp, a new one may sweep through the lip).
         self._replan_after(memory, t, [
-            *retract_waypoints(memory.plan, q_now),
+            *retract_waypoints(memory.plan, q_now, from_grasp=True),
             *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
         ])
 
@@ -164,8 +164,10 @@ class HoldAndPlaceHandlers:
         the pick ends with the arm clear of the shelf, where a work order's next pick starts."""
         q_now, _ = self._commanded_q(memory, t)
         if waypoints is None:
+            # From the grasp or on the lift, up first; on the way out, on out.
+            from_grasp = memory.mode in (PickMode.GRASP, PickMode.LIFT)
             waypoints = [
-                *retract_waypoints(memory.plan, q_now),
+                *retract_waypoints(memory.plan, q_now, from_grasp=from_grasp),
                 *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
             ]
         self._fail(memory, t, reason, detail)

@@ -199,7 +199,10 @@ def test_a_front_pinch_enters_over_a_low_neighbour_in_front_of_the_target():
     # way in stays blocked, so it is tried only after the others (not refused).
     pitched = [c for c in over if c.name == clear[0].name][0]
     assert not pitched.refused and pitched.decision.way_voxels > config.max_blocked_voxels
-    assert pitched.score == pytest.approx(clear[0].score - config.blocked_way_penalty)
+    excess = pitched.decision.way_voxels - config.max_blocked_voxels
+    assert pitched.score == pytest.approx(
+        clear[0].score - config.blocked_way_penalty - config.way_voxel_penalty * excess
+    )
     # Pitched less, the same pinch enters higher, over the neighbour.
     best = over[0]
     assert "low pitch" in best.name and not best.refused
@@ -209,6 +212,32 @@ def test_a_front_pinch_enters_over_a_low_neighbour_in_front_of_the_target():
                                low.decision.X_WToolGrasp.translation())
     assert best.decision.lift_m > low.decision.lift_m
     assert best.record()["way_voxels"] == best.decision.way_voxels
+
+
+def test_a_way_in_through_fewer_voxels_of_a_neighbour_scores_higher():
+    X_WBin, half = bin_frame()
+    box = item_on_floor((-0.10, 0.0), (0.12, 0.06, 0.05))
+    floor = -half[2]
+    name = grasp_candidates(box, X_WShelf, BIN, X_WBase)[0].name
+
+    def way_in_score(height_m: float) -> tuple[float, int]:
+        # A neighbour in front of the target, as wide as the open hand, ``height_m`` tall: the
+        # usual pinch's way in meets more of it the taller it stands.
+        front_Bin = _voxel_slab_Bin((0.03, 0.10), (-0.08, 0.08),
+                                    (floor + 0.005, floor + height_m))
+        over = grasp_candidates(box, X_WShelf, BIN, X_WBase,
+                                obstacle_points_W=X_WBin.multiply(front_Bin.T).T)
+        pitched = [c for c in over if c.name == name][0]
+        assert not pitched.refused
+        return pitched.score, pitched.decision.way_voxels
+
+    low_score, low_voxels = way_in_score(0.05)
+    high_score, high_voxels = way_in_score(0.07)
+    config = GraspCandidatesConfig()
+    assert config.max_blocked_voxels < low_voxels < high_voxels
+    assert high_score == pytest.approx(
+        low_score - config.way_voxel_penalty * (high_voxels - low_voxels)
+    )
 
 
 def test_a_neighbour_where_the_palm_comes_down_blocks_the_grasp():

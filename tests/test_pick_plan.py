@@ -124,6 +124,9 @@ def test_lift_retract_and_regrasp_follow_the_way_in(plan):
     assert lift_waypoints(plan, q_now) == [q_now, plan.q_lift]
     retract = retract_waypoints(plan, plan.q_lift)
     assert retract[1:] == [plan.q_approach[0], plan.q_retract]  # back out along the way in
+    # From a failed grasp the open hand first rises the way it came down, then backs out.
+    backout = retract_waypoints(plan, q_now, from_grasp=True)
+    assert backout == [q_now, plan.q_lift, plan.q_approach[0], plan.q_retract]
     assert regrasp_waypoints(plan, plan.q_lift, from_lift=True) == [plan.q_lift, plan.q_grasp]
     back_in = regrasp_waypoints(plan, plan.q_retract, from_lift=False)
     assert back_in[1:] == [*plan.q_approach, plan.q_grasp]
