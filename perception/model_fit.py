@@ -334,16 +334,20 @@ def fit_model_to_map(
         config: The fit's settings.
     """
     evidence = map_evidence(label_map, item.label)
-    if bin_box is None:
-        bin_box = BinBox(
-            name="map_clip_box",
-            X_ShelfBin=RigidTransform(label_map.grid.X_WBox),
-            size_m=np.asarray(label_map.grid.size_m, dtype=np.float64),
-            expressed_in="world",
-        )
     return fit_model(
         item.shape, item.dims_m, evidence.target_points_W, evidence.free_points_W,
-        evidence.other_points_W, evidence.voxel_size_m, bin_box, config,
+        evidence.other_points_W, evidence.voxel_size_m,
+        bin_box if bin_box is not None else map_clip_box(label_map), config,
+    )
+
+
+def map_clip_box(label_map: LabelOccupancyMap) -> BinBox:
+    """The map's clip box as a bin box in world."""
+    return BinBox(
+        name="map_clip_box",
+        X_ShelfBin=RigidTransform(label_map.grid.X_WBox),
+        size_m=np.asarray(label_map.grid.size_m, dtype=np.float64),
+        expressed_in="world",
     )
 
 

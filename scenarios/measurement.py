@@ -38,7 +38,7 @@ from shelfpick.perception import metrics3d, model_fit
 from shelfpick.perception.checkerboard_localization import pose_error
 from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.perception.map_integrator import integrate_frame
-from shelfpick.perception.model_fit import fit_model_to_map
+from shelfpick.perception.target_fit import fit_target_to_map
 from shelfpick.perception.target_segment import TargetSegmentConfig, target_segment
 from shelfpick.perception.voxel_grid import VoxelGrid
 from shelfpick.systems.picking_controller import PickMode
@@ -224,7 +224,8 @@ def measure_model_fit(label_map: LabelOccupancyMap, truth: TargetTruth) -> dict:
     """
     item = item_by_name(truth.item_name)
     try:
-        fit = fit_model_to_map(label_map, item)
+        target_fit = fit_target_to_map(label_map, item)
+        fit = target_fit.fit
         position_error_m, orientation_error_deg = model_fit.pose_error(
             fit, truth.X_WItem, item.shape, item.dims_m
         )
@@ -241,6 +242,8 @@ def measure_model_fit(label_map: LabelOccupancyMap, truth: TargetTruth) -> dict:
         "yaw_std_deg": fit.yaw_std_deg,
         "num_target_voxels": fit.num_target_voxels,
         "explained_fraction": fit.explained_fraction,
+        "set_aside_voxels": target_fit.set_aside_voxels,
+        "num_blobs": target_fit.num_blobs,
         "position_error_m": position_error_m,
         "orientation_error_deg": orientation_error_deg,
     }

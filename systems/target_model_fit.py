@@ -1,5 +1,5 @@
 """TargetModelFitSystem: the fused map -> the target's catalog model fitted to it (a thin adapter
-over :func:`shelfpick.perception.model_fit.fit_model_to_map`).
+over :func:`shelfpick.perception.target_fit.fit_target`).
 
 Ports: inputs ``map`` (a ``LabelOccupancyMap``, or None before the first fused frame) and
 ``target_bin_box_W`` (the target bin's inner ``BinBox`` at the estimated shelf pose, or None);
@@ -16,7 +16,8 @@ from pydrake.common.value import Value
 from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 
 from shelfpick.models.catalog import CatalogItem
-from shelfpick.perception.model_fit import ModelFit, ModelFitConfig, fit_model, map_evidence
+from shelfpick.perception.model_fit import ModelFit, ModelFitConfig, map_evidence
+from shelfpick.perception.target_fit import fit_target
 from shelfpick.stage_timer import stage
 
 
@@ -78,9 +79,9 @@ class TargetModelFitSystem(LeafSystem):
             return
         with stage("model_fit"):
             evidence = map_evidence(label_map, self._item.label)
-            fit = fit_model(
+            fit = fit_target(
                 self._item.shape, self._item.dims_m, evidence.target_points_W,
                 evidence.free_points_W, evidence.other_points_W, evidence.voxel_size_m,
                 bin_box, self._config,
-            )
+            ).fit
         value.set_value(_FitResult(fit=fit, obstacle_points_W=evidence.other_points_W))
