@@ -2,7 +2,8 @@
 
 The IK runs on a *planning model*: a plant holding only the humanoid, the shelf welded at its
 **estimated** pose (the shelf localizer's output), so the plan never reads ground truth, and the
-ordered place's tote where the order says it stands (for the path check only). Each posture is
+ordered place's tote where the order says it stands (against the body always, against an arm
+for the path check only). Each posture is
 one ``InverseKinematics`` program on it:
 
 * the tool frame's position at its target (a small box) and its orientation (a small cone) — the
@@ -127,8 +128,10 @@ class PlanningModel:
         X_WShelf: The shelf pose the model was built with.
         context: A diagram context; IK programs use its plant context.
         scene_graph: The model's SceneGraph (its context's collision filters).
-        tote_geometries: The tote's collision geometries (empty without an ordered place),
-            filtered out of every query but inside :meth:`tote_checked_for`.
+        tote_geometries: The tote's collision geometries (empty without an ordered place).
+            Every query sees them against the chest and the head (a squat or a step
+            toward a low bin beside the tote must not drive the chest into it); against an arm
+            only inside :meth:`tote_checked_for`.
     """
 
     diagram: Diagram
@@ -150,8 +153,9 @@ class PlanningModel:
     @contextlib.contextmanager
     def tote_checked_for(self, arm: str):
         """Within it, collision queries on the model also see the tote against ``arm``'s links.
-        Outside it the tote is filtered out: the reach IK keeps the postures clear of the shelf,
-        and the other arm, hanging still beside the tote, is not what the plan moves."""
+        Outside it the tote is filtered out against the arms: the reach IK keeps the postures
+        clear of the shelf, and the other arm, hanging still beside the tote, is not what the
+        plan moves."""
         if not self.tote_geometries:
             yield
             return
@@ -183,7 +187,8 @@ def build_planning_model(
 ) -> PlanningModel:
     """Builds the planning model with the shelf welded at the estimated ``X_WShelf`` and, given
     ``ordered_place``, the tote's walls and bottom (the robot knows where its tote stands),
-    which collision queries see only inside :meth:`PlanningModel.tote_checked_for`."""
+    which collision queries see against the arms only inside
+    :meth:`PlanningModel.tote_checked_for`."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     humanoid = add_humanoid(plant)
@@ -209,8 +214,11 @@ def build_planning_model(
         tote_geometries=tuple(tote),
     )
     if tote:
+        arms = humanoid_geometries(plant, humanoid, "left_") + humanoid_geometries(
+            plant, humanoid, "right_"
+        )
         model._filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
-            GeometrySet(tote), GeometrySet(humanoid_geometries(plant, humanoid))
+            GeometrySet(tote), GeometrySet(arms)
         ))
     return model
 

@@ -182,6 +182,23 @@ def test_an_item_wider_than_the_gripper_is_reach_infeasible(robot):
     assert "0.240 m wide" in info.value.detail
 
 
+def test_the_body_sees_the_tote_outside_the_arm_check():
+    # A squat and a step toward a low bin beside the tote drove the chest into it: the chest's
+    # clearance from the tote counts in every query, the arms' only inside the arm's check.
+    model = build_planning_model(RigidTransform(), OrderedPlace())
+    plant, humanoid = model.plant, model.humanoid
+    tote_middle = OrderedPlace().p_WToteBottom_m
+    # Standing 0.25 m from the tote's middle, squatting and leaning over it.
+    q_over = nominal_positions(plant, humanoid, (tote_middle[0] + 0.25, tote_middle[1], np.pi))
+    q_over[model.joint_index("squat")] = -0.2
+    q_over[model.joint_index("waist_pitch")] = 0.5
+    clearance = path_clearance(model, [q_over, q_over])
+    assert clearance.distance_m < -0.01 and "tote" in clearance.bodies
+    assert "left_" not in clearance.bodies and "right_" not in clearance.bodies
+    q_rest = nominal_positions(plant, humanoid, (1.15, 0.0, np.pi))
+    assert path_clearance(model, [q_rest, q_rest]).distance_m == np.inf
+
+
 def test_a_raise_that_would_sweep_the_hand_through_the_tote_swings_up_in_front_first():
     model = build_planning_model(RigidTransform(), OrderedPlace())
     plant, humanoid = model.plant, model.humanoid
