@@ -125,12 +125,13 @@ class HoldAndPlaceHandlers:
         memory.gripper = memory.gripper.toward(
             t, memory.plan.grasp.finger_open_m, self._config.close_s
         )
-        # Out of the bin, then back where the first plan started: a posture the next plan's way
-        # in is checked from (from the failed pre-grasp, a new one may sweep through the lip).
+        # Once the fingers are open (rising with them shut lifts what they hold), up and out of
+        # the bin, then back where the first plan started: a posture the next plan's way in is
+        # checked from (from the failed pre-grasp, a new one may sweep through the lip).
         self._replan_after(memory, t, [
             *retract_waypoints(memory.plan, q_now, from_grasp=True),
             *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
-        ])
+        ], start_s=t + self._config.close_s)
 
     def _approach_blocked(self, memory: PickMemory, t: float, q: np.ndarray, detail: str) -> None:
         """The hand never reached the grasp: back out the way in from where it stands (not from
@@ -147,13 +148,14 @@ class HoldAndPlaceHandlers:
             memory.plan, q, memory.q_before_reach, self._base_indices
         ))
 
-    def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray]) -> None:
-        """Moves through ``waypoints``, then plans again (PLAN_REACH waits for the motion). Each
-        caller's hand touched the bin's contents (held back, closed on nothing or on something
-        else, a carry that delivered nothing), so within ``max_relooks`` the robot looks around
-        again first."""
+    def _replan_after(self, memory: PickMemory, t: float, waypoints: list[np.ndarray],
+                      start_s: float | None = None) -> None:
+        """Moves through ``waypoints`` (from ``start_s``, holding still until then; default
+        now), then plans again (PLAN_REACH waits for the motion). Each caller's hand touched the
+        bin's contents (held back, closed on nothing or on something else, a carry that
+        delivered nothing), so within ``max_relooks`` the robot looks around again first."""
         memory.relook_pending = memory.relooks_used < self._config.max_relooks
-        memory.trajectory = self._trajectory(t, waypoints)
+        memory.trajectory = self._trajectory(t if start_s is None else start_s, waypoints)
         memory.replan_after_s = memory.trajectory.end_time()
         self._set_mode(memory, t, PickMode.PLAN_REACH)
 
@@ -163,9 +165,12 @@ class HoldAndPlaceHandlers:
         (along ``waypoints``; by default out the way in, then back where the reach started), so
         the pick ends with the arm clear of the shelf, where a work order's next pick starts."""
         q_now, _ = self._commanded_q(memory, t)
+        start_s = t
         if waypoints is None:
-            # From the grasp or on the lift, up first; on the way out, on out.
+            # From the grasp or on the lift, up first once the fingers are open; on the way out,
+            # on out.
             from_grasp = memory.mode in (PickMode.GRASP, PickMode.LIFT)
+            start_s += self._config.close_s * from_grasp
             waypoints = [
                 *retract_waypoints(memory.plan, q_now, from_grasp=from_grasp),
                 *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
@@ -174,7 +179,7 @@ class HoldAndPlaceHandlers:
         memory.gripper = memory.gripper.toward(
             t, memory.plan.grasp.finger_open_m, self._config.close_s
         )
-        memory.trajectory = self._trajectory(t, waypoints)
+        memory.trajectory = self._trajectory(start_s, waypoints)
         memory.log.append((t, "backing out of the bin"))
 
     @staticmethod

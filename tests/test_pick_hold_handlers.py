@@ -65,7 +65,11 @@ def test_a_grip_wider_than_the_fitted_item_backs_out_and_tries_the_next_candidat
     assert memory.mode == PickMode.PLAN_REACH
     assert memory.grasp_attempts[0]["candidate"] == first["name"]
     assert "hold something else" in memory.grasp_attempts[0]["result"]
-    # The open hand first rises to the lift, the way it came down, then backs out.
+    # Once the fingers are open, the hand first rises to the lift, the way it came down, then
+    # backs out.
+    failed_at = [t for t, line in memory.log if line.startswith("grasp failed")][-1]
+    close_s = alone.controller._config.close_s
+    assert memory.trajectory.start_time() == pytest.approx(failed_at + close_s)
     times = memory.trajectory.get_segment_times()
     np.testing.assert_allclose(memory.trajectory.value(times[1]).ravel(), memory.plan.q_lift)
     # It backs out, plans again without that candidate and grasps with another one.
