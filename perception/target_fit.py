@@ -38,14 +38,22 @@ class TargetFit:
 
     Attributes:
         fit: The model fit (to all target voxels, or to one blob of them).
-        set_aside_voxels: Target voxels outside the blob the fit was made on (0 when it was
-            made on all of them).
+        set_aside_points_W: (K, 3) the target voxels outside the blob the fit was made on
+            (none when it was made on all of them): something occupies them, most likely a
+            neighbour, so a grasp keeps clear of them as of another item's voxels.
         num_blobs: Blobs the target voxels form (0 when there are none).
     """
 
     fit: ModelFit
-    set_aside_voxels: int = 0
+    set_aside_points_W: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros((0, 3))
+    )
     num_blobs: int = 0
+
+    @property
+    def set_aside_voxels(self) -> int:
+        """How many target voxels the fit set aside."""
+        return int(self.set_aside_points_W.shape[0])
 
 
 def blob_indices(points: np.ndarray, voxel_size_m: float,
@@ -127,10 +135,12 @@ def fit_target(
             break
         fit = fit_on(target_W[rows])
         if fit.ok and (best is None or fit.score > best[0].score):
-            best = (fit, len(rows))
+            best = (fit, rows)
     if best is None:
         return TargetFit(whole, num_blobs=len(blobs))
-    return TargetFit(best[0], set_aside_voxels=len(target_W) - best[1], num_blobs=len(blobs))
+    aside = np.ones(len(target_W), dtype=bool)
+    aside[best[1]] = False
+    return TargetFit(best[0], set_aside_points_W=target_W[aside], num_blobs=len(blobs))
 
 
 def fit_target_to_map(

@@ -4,9 +4,9 @@ over :func:`shelfpick.perception.target_fit.fit_target`).
 Ports: inputs ``map`` (a ``LabelOccupancyMap``, or None before the first fused frame) and
 ``target_bin_box_W`` (the target bin's inner ``BinBox`` at the estimated shelf pose, or None);
 outputs ``target_fit`` (a ``ModelFit``, or None without a map) and ``obstacle_points_W`` ((K, 3)
-centers of other items' occupied voxels, the grasp's clearance evidence). Both come from one
-cache entry that depends only on the inputs, so the fit runs once per map, and only when a
-consumer asks (the controller, when it plans the reach).
+centers of other items' occupied voxels and of target voxels the fit set aside, the grasp's
+clearance evidence). Both come from one cache entry that depends only on the inputs, so the fit
+runs once per map, and only when a consumer asks (the controller, when it plans the reach).
 """
 
 import dataclasses
@@ -79,9 +79,11 @@ class TargetModelFitSystem(LeafSystem):
             return
         with stage("model_fit"):
             evidence = map_evidence(label_map, self._item.label)
-            fit = fit_target(
+            target_fit = fit_target(
                 self._item.shape, self._item.dims_m, evidence.target_points_W,
                 evidence.free_points_W, evidence.other_points_W, evidence.voxel_size_m,
                 bin_box, self._config,
-            ).fit
-        value.set_value(_FitResult(fit=fit, obstacle_points_W=evidence.other_points_W))
+            )
+        # Target voxels the fit set aside are something else's: the grasp keeps clear of them.
+        obstacles_W = np.concatenate([evidence.other_points_W, target_fit.set_aside_points_W])
+        value.set_value(_FitResult(fit=target_fit.fit, obstacle_points_W=obstacles_W))

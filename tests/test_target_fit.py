@@ -56,7 +56,8 @@ def test_a_neighbour_called_the_target_is_set_aside_and_the_target_fitted_alone(
     assert not whole.ok and whole.reason.startswith("the best model explains"), whole.reason
     dut = fit_target(*CRAYONS, target_W, free_W, other_W, VOXEL_M, BIN_BOX)
     assert dut.num_blobs == 2
-    assert dut.set_aside_voxels == moved
+    assert dut.set_aside_voxels == moved == len(dut.set_aside_points_W)
+    assert not dut.fit.contains_W(dut.set_aside_points_W, margin_m=VOXEL_M).any()
     assert dut.fit.num_target_voxels == len(target_W) - moved
     errors = pose_error(dut.fit, X_WTarget, *CRAYONS)
     assert_accurate(dut.fit, errors, (target_W, free_W, other_W))
