@@ -41,7 +41,8 @@ class TargetFit:
         set_aside_points_W: (K, 3) the target voxels outside the blob the fit was made on
             (none when it was made on all of them): something occupies them, most likely a
             neighbour, so a grasp keeps clear of them as of another item's voxels.
-        num_blobs: Blobs the target voxels form (0 when there are none).
+        num_blobs: Blobs the target voxels form, counted when the fit to all of them explained
+            too few; 1 when that fit stood, 0 when it was refused before fitting.
     """
 
     fit: ModelFit
@@ -84,8 +85,10 @@ def blob_indices(points: np.ndarray, voxel_size_m: float,
     return sorted(blobs, key=len, reverse=True)
 
 
-def _explains_too_few(fit: ModelFit) -> bool:
-    return fit.reason is not None and fit.reason.startswith("the best model explains")
+def _explains_too_few(fit: ModelFit, config: ModelFitConfig) -> bool:
+    """Whether ``fit`` was fitted and refused for explaining too few of its voxels."""
+    return (not fit.ok and fit.X_WModel is not None
+            and fit.explained_fraction < config.min_explained_fraction)
 
 
 def fit_target(
@@ -124,7 +127,7 @@ def fit_target(
                          bin_box, config)
 
     whole = fit_on(target_W)
-    if not _explains_too_few(whole):
+    if not _explains_too_few(whole, config):
         return TargetFit(whole, num_blobs=1 if whole.X_WModel is not None else 0)
     blobs = blob_indices(target_W, voxel_size_m)
     if len(blobs) < 2:
