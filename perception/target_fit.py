@@ -38,6 +38,7 @@ class TargetFit:
 
     Attributes:
         fit: The model fit (to all target voxels, or to one blob of them).
+        other_points_W: (M, 3) the other items' voxels the fit was given.
         set_aside_points_W: (K, 3) the target voxels outside the blob the fit was made on
             (none when it was made on all of them): something occupies them, most likely a
             neighbour, so a grasp keeps clear of them as of another item's voxels.
@@ -46,6 +47,7 @@ class TargetFit:
     """
 
     fit: ModelFit
+    other_points_W: np.ndarray
     set_aside_points_W: np.ndarray = dataclasses.field(
         default_factory=lambda: np.zeros((0, 3))
     )
@@ -55,6 +57,11 @@ class TargetFit:
     def set_aside_voxels(self) -> int:
         """How many target voxels the fit set aside."""
         return int(self.set_aside_points_W.shape[0])
+
+    @property
+    def obstacle_points_W(self) -> np.ndarray:
+        """(M + K, 3) what a grasp keeps clear of: the other items' voxels and those set aside."""
+        return np.concatenate([self.other_points_W, self.set_aside_points_W])
 
 
 def blob_indices(points: np.ndarray, voxel_size_m: float,
@@ -121,6 +128,7 @@ def fit_target(
         raise ValueError(f"max_blobs must be an integer >= 1, got {max_blobs!r}")
     config = config if config is not None else ModelFitConfig()
     target_W = np.asarray(target_points_W, dtype=np.float64).reshape(-1, 3)
+    other_W = np.asarray(other_points_W, dtype=np.float64).reshape(-1, 3)
 
     def fit_on(points_W: np.ndarray) -> ModelFit:
         return fit_model(shape, dims_m, points_W, free_points_W, other_points_W, voxel_size_m,
@@ -128,10 +136,10 @@ def fit_target(
 
     whole = fit_on(target_W)
     if not _explains_too_few(whole, config):
-        return TargetFit(whole, num_blobs=1 if whole.X_WModel is not None else 0)
+        return TargetFit(whole, other_W, num_blobs=1 if whole.X_WModel is not None else 0)
     blobs = blob_indices(target_W, voxel_size_m)
     if len(blobs) < 2:
-        return TargetFit(whole, num_blobs=len(blobs))
+        return TargetFit(whole, other_W, num_blobs=len(blobs))
     best = None
     for rows in blobs[:max_blobs]:
         if len(rows) < config.min_target_voxels:
@@ -140,10 +148,10 @@ def fit_target(
         if fit.ok and (best is None or fit.score > best[0].score):
             best = (fit, rows)
     if best is None:
-        return TargetFit(whole, num_blobs=len(blobs))
+        return TargetFit(whole, other_W, num_blobs=len(blobs))
     aside = np.ones(len(target_W), dtype=bool)
     aside[best[1]] = False
-    return TargetFit(best[0], set_aside_points_W=target_W[aside], num_blobs=len(blobs))
+    return TargetFit(best[0], other_W, set_aside_points_W=target_W[aside], num_blobs=len(blobs))
 
 
 def fit_target_to_map(

@@ -1,5 +1,5 @@
 """TargetModelFitSystem: the fused map -> the target's catalog model fitted to it (a thin adapter
-over :func:`shelfpick.perception.target_fit.fit_target`).
+over :func:`shelfpick.perception.target_fit.fit_target_to_map`).
 
 Ports: inputs ``map`` (a ``LabelOccupancyMap``, or None before the first fused frame) and
 ``target_bin_box_W`` (the target bin's inner ``BinBox`` at the estimated shelf pose, or None);
@@ -16,8 +16,8 @@ from pydrake.common.value import Value
 from pydrake.systems.framework import Context, LeafSystem, ValueProducer
 
 from shelfpick.models.catalog import CatalogItem
-from shelfpick.perception.model_fit import ModelFit, ModelFitConfig, map_evidence
-from shelfpick.perception.target_fit import fit_target
+from shelfpick.perception.model_fit import ModelFit, ModelFitConfig
+from shelfpick.perception.target_fit import fit_target_to_map
 from shelfpick.stage_timer import stage
 
 
@@ -78,12 +78,7 @@ class TargetModelFitSystem(LeafSystem):
             value.set_value(_EMPTY)
             return
         with stage("model_fit"):
-            evidence = map_evidence(label_map, self._item.label)
-            target_fit = fit_target(
-                self._item.shape, self._item.dims_m, evidence.target_points_W,
-                evidence.free_points_W, evidence.other_points_W, evidence.voxel_size_m,
-                bin_box, self._config,
-            )
-        # Target voxels the fit set aside are something else's: the grasp keeps clear of them.
-        obstacles_W = np.concatenate([evidence.other_points_W, target_fit.set_aside_points_W])
-        value.set_value(_FitResult(fit=target_fit.fit, obstacle_points_W=obstacles_W))
+            target_fit = fit_target_to_map(label_map, self._item, bin_box, self._config)
+        value.set_value(
+            _FitResult(fit=target_fit.fit, obstacle_points_W=target_fit.obstacle_points_W)
+        )
