@@ -127,14 +127,15 @@ def fit_target(
     if not (isinstance(max_blobs, numbers.Integral) and max_blobs >= 1):
         raise ValueError(f"max_blobs must be an integer >= 1, got {max_blobs!r}")
     config = config if config is not None else ModelFitConfig()
-    target_W = np.asarray(target_points_W, dtype=np.float64).reshape(-1, 3)
-    other_W = np.asarray(other_points_W, dtype=np.float64).reshape(-1, 3)
 
-    def fit_on(points_W: np.ndarray) -> ModelFit:
+    def fit_on(points_W) -> ModelFit:
         return fit_model(shape, dims_m, points_W, free_points_W, other_points_W, voxel_size_m,
                          bin_box, config)
 
-    whole = fit_on(target_W)
+    # The fit to all of them checks the inputs (naming a bad array) before they are used here.
+    whole = fit_on(target_points_W)
+    target_W = np.asarray(target_points_W, dtype=np.float64).reshape(-1, 3)
+    other_W = np.asarray(other_points_W, dtype=np.float64).reshape(-1, 3)
     if not _explains_too_few(whole, config):
         return TargetFit(whole, other_W, num_blobs=1 if whole.X_WModel is not None else 0)
     blobs = blob_indices(target_W, voxel_size_m)

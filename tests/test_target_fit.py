@@ -83,6 +83,12 @@ def test_no_blob_that_fits_keeps_the_refused_fit():
     assert dut.fit.num_target_voxels == len(target_W)
 
 
+def test_bad_points_raise_naming_the_array():
+    target_W, free_W, other_W, _, _ = _mislabelled_scene()
+    with pytest.raises(ValueError, match="target_points_W must be an \\(N, 3\\)"):
+        fit_target(*CRAYONS, target_W[:300, :2], free_W, other_W, VOXEL_M, BIN_BOX)
+
+
 def test_bad_max_blobs_raise_naming_the_value():
     target_W, free_W, other_W, _, _ = _mislabelled_scene()
     for bad in (0, 1.5, math.nan):
