@@ -10,10 +10,33 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from shelfpick.models.humanoid import GRIPPER_OPEN_M
+
 
 def finger_gap_m(q: np.ndarray, finger_indices: Sequence[int]) -> float:
     """Returns the gap between the pads: the sum of the fingers' openings in ``q``."""
     return float(sum(q[index] for index in finger_indices))
+
+
+def release_opening_m(gap_m: float, open_m: float, margin_m: float) -> float:
+    """Returns each finger's opening that lets go of what the fingers hold.
+
+    A grip that stopped on more than the planned item (two neighbours wedged together) holds
+    them apart wider than the approach's opening: opening only to that keeps them wedged, and
+    they ride out of the bin with the hand. The fingers open past the gap they stopped at.
+
+    Args:
+        gap_m: The finger gap (both fingers) where they stopped.
+        open_m: Each finger's opening on the way in (the plan's).
+        margin_m: How far past its stop each finger opens.
+
+    Raises:
+        ValueError: A negative or non-finite argument, named.
+    """
+    for name, value in (("gap_m", gap_m), ("open_m", open_m), ("margin_m", margin_m)):
+        if not np.isfinite(value) or value < 0:
+            raise ValueError(f"release_opening_m: {name} must be finite and >= 0, got {value}")
+    return float(min(GRIPPER_OPEN_M, max(open_m, gap_m / 2 + margin_m)))
 
 
 def fingers_settled(v: np.ndarray, finger_indices: Sequence[int], speed_mps: float) -> bool:

@@ -55,6 +55,9 @@ class PickingControllerConfig:
             to hold the item while it is carried (each with about kp times half this): they
             close further from there, by the grasp's squeeze, until they stop on something or
             close empty. A firm grip on a rigid item stops twice the squeeze short.
+        release_margin_m: After a failed grasp, each finger opens this far past where it
+            stopped (when that is wider than the approach's opening): items wedged between the
+            fingers are let go in the bin instead of riding out with the hand.
         max_recloses: How many times one grasp closes further before it is judged.
         max_ik_candidates: How many grasp candidates the reach IK tries at most.
         max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
@@ -109,6 +112,7 @@ class PickingControllerConfig:
     update_period_s: float = 0.01
     wide_grip_tolerance_m: float = 0.025
     contact_tolerance_m: float = 0.015
+    release_margin_m: float = 0.015
     max_recloses: int = 4
     max_ik_candidates: int = 4
     max_grasp_attempts: int = 2
@@ -135,7 +139,7 @@ class PickingControllerConfig:
         for name in ("capture_s", "close_s", "grip_check_s", "grip_settle_speed_mps",
                      "grip_settle_max_s", "arrival_tolerance_m", "arrival_max_wait_s",
                      "release_s", "empty_gap_m", "drop_gap_m", "wide_grip_tolerance_m",
-                     "contact_tolerance_m", "place_check_settle_s",
+                     "contact_tolerance_m", "release_margin_m", "place_check_settle_s",
                      "place_check_min_pixels", "place_check_max_other_fraction"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):

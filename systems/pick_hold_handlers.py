@@ -33,6 +33,7 @@ from shelfpick.planning.grip import (
     fingers_settled,
     grip_fits_item,
     no_contact_detail,
+    release_opening_m,
     slip_detail,
     wide_grip_detail,
 )
@@ -78,7 +79,7 @@ class HoldAndPlaceHandlers:
             # The item slipped out and the retry found nothing where it was.
             self._fail_backing_out(memory, t, DROPPED, self._after_retries(memory, empty))
         elif wide or empty:
-            self._grasp_failed(memory, t, wide or empty)
+            self._grasp_failed(memory, t, wide or empty, gap)
         else:
             memory.grip_gap_m = gap
             memory.log.append((t, f"grip gap {gap:.4f} m"))
@@ -114,17 +115,16 @@ class HoldAndPlaceHandlers:
         memory.phase_start_s = t
         return True
 
-    def _grasp_failed(self, memory: PickMemory, t: float, detail: str) -> None:
-        """Backs out to plan again without the failed candidate, or fails as ``grasp_failed``."""
+    def _grasp_failed(self, memory: PickMemory, t: float, detail: str, gap_m: float) -> None:
+        """Backs out to plan again without the failed candidate, or fails as ``grasp_failed``
+        (the fingers stopped ``gap_m`` apart)."""
         self._record_attempt(memory, f"grasp failed: {detail}")
         if len(memory.grasp_attempts) >= self._config.max_grasp_attempts:
-            self._fail_backing_out(memory, t, GRASP_FAILED, detail)
+            self._fail_backing_out(memory, t, GRASP_FAILED, detail, gap_m=gap_m)
             return
         memory.log.append((t, f"grasp failed: {detail}; backing out to try another grasp"))
         q_now, _ = self._commanded_q(memory, t)
-        memory.gripper = memory.gripper.toward(
-            t, memory.plan.grasp.finger_open_m, self._config.close_s
-        )
+        self._let_go(memory, t, gap_m)
         # Once the fingers are open (rising with them shut lifts what they hold), up and out of
         # the bin, then back where the first plan started: a posture the next plan's way in is
         # checked from (from the failed pre-grasp, a new one may sweep through the lip).
@@ -160,10 +160,12 @@ class HoldAndPlaceHandlers:
         self._set_mode(memory, t, PickMode.PLAN_REACH)
 
     def _fail_backing_out(self, memory: PickMemory, t: float, reason: str, detail: str,
-                          waypoints: list[np.ndarray] | None = None) -> None:
-        """Fails as ``reason`` with the hand in the bin: the fingers open and the arm backs out
-        (along ``waypoints``; by default out the way in, then back where the reach started), so
-        the pick ends with the arm clear of the shelf, where a work order's next pick starts."""
+                          waypoints: list[np.ndarray] | None = None,
+                          gap_m: float = 0.0) -> None:
+        """Fails as ``reason`` with the hand in the bin: the fingers open (past ``gap_m``,
+        where they stopped) and the arm backs out (along ``waypoints``; by default out the way
+        in, then back where the reach started), so the pick ends with the arm clear of the
+        shelf, where a work order's next pick starts."""
         q_now, _ = self._commanded_q(memory, t)
         start_s = t
         if waypoints is None:
@@ -176,11 +178,17 @@ class HoldAndPlaceHandlers:
                 *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
             ]
         self._fail(memory, t, reason, detail)
-        memory.gripper = memory.gripper.toward(
-            t, memory.plan.grasp.finger_open_m, self._config.close_s
-        )
+        self._let_go(memory, t, gap_m)
         memory.trajectory = self._trajectory(start_s, waypoints)
         memory.log.append((t, "backing out of the bin"))
+
+    def _let_go(self, memory: PickMemory, t: float, gap_m: float) -> None:
+        """Opens the fingers over ``close_s`` to the approach's opening, or past ``gap_m``
+        (where they stopped) when that is wider: what they hold is let go in the bin."""
+        open_m = release_opening_m(
+            gap_m, memory.plan.grasp.finger_open_m, self._config.release_margin_m
+        )
+        memory.gripper = memory.gripper.toward(t, open_m, self._config.close_s)
 
     @staticmethod
     def _record_attempt(memory: PickMemory, result: str) -> None:

@@ -3,12 +3,14 @@
 import numpy as np
 import pytest
 
+from shelfpick.models.humanoid import GRIPPER_OPEN_M
 from shelfpick.planning.grip import (
     after_retries_detail,
     empty_grip_detail,
     finger_gap_m,
     grip_fits_item,
     no_contact_detail,
+    release_opening_m,
     slip_detail,
 )
 
@@ -69,3 +71,16 @@ def test_a_grip_fits_the_item_within_the_tolerance_either_way():
     assert not grip_fits_item(0.0967, 0.045, 0.025)
     assert not grip_fits_item(0.010, 0.0353, 0.025)  # narrower: not the item's width
 
+
+
+def test_fingers_that_stopped_wide_open_past_their_stop_to_let_go():
+    # Two items wedged 14 cm apart: opening to the approach's 6 cm per finger keeps them wedged.
+    assert release_opening_m(0.14, 0.06, 0.015) == pytest.approx(0.085)
+    # A grip narrower than the approach's opening opens to that opening.
+    assert release_opening_m(0.05, 0.06, 0.015) == pytest.approx(0.06)
+    # Never past the gripper's travel.
+    assert release_opening_m(0.19, 0.06, 0.015) == pytest.approx(GRIPPER_OPEN_M)
+    with pytest.raises(ValueError, match="margin_m must be finite and >= 0, got -0.01"):
+        release_opening_m(0.1, 0.06, -0.01)
+    with pytest.raises(ValueError, match="gap_m"):
+        release_opening_m(float("nan"), 0.06, 0.01)

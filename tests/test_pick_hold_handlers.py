@@ -6,6 +6,7 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from test_picking_controller import Alone, dumbbell_points, no_look_config
 
+from shelfpick.models.humanoid import GRIPPER_OPEN_M
 from shelfpick.perception.model_fit import ModelFit, model_primitive
 from shelfpick.planning.look_around import LookAroundConfig
 from shelfpick.systems.picking_controller import (
@@ -65,6 +66,10 @@ def test_a_grip_wider_than_the_fitted_item_backs_out_and_tries_the_next_candidat
     assert memory.mode == PickMode.PLAN_REACH
     assert memory.grasp_attempts[0]["candidate"] == first["name"]
     assert "hold something else" in memory.grasp_attempts[0]["result"]
+    # The fingers open past where they stopped, so what they hold is let go in the bin.
+    margin = alone.controller._config.release_margin_m
+    assert memory.gripper.to_m == pytest.approx(min(GRIPPER_OPEN_M, (width + 0.04) / 2 + margin))
+    assert memory.gripper.to_m > memory.plan.grasp.finger_open_m
     # Once the fingers are open, the hand first rises to the lift, the way it came down, then
     # backs out.
     failed_at = [t for t, line in memory.log if line.startswith("grasp failed")][-1]
