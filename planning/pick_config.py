@@ -43,9 +43,10 @@ class PickingControllerConfig:
         drop_gap_m: The gap closing this much while carrying means the item slipped out (a
             compliant item settles in a firm grip by up to ~13 mm).
         drop_retries: How many times an item that slipped out while lifting or retracting (so it
-            fell back into its bin) is grasped again from the same plan before the pick fails as
-            ``dropped``. A slip on the way to the tote is ``dropped`` at once: the item is no
-            longer where the plan grasps.
+            fell back into its bin) is grasped again from the same plan before the hand backs
+            out and plans the next candidate (within ``max_grasp_attempts``; then the pick fails
+            as ``dropped``). A slip on the way to the tote is ``dropped`` at once: the item is
+            no longer where the plan grasps.
         update_period_s: The state machine's period.
         wide_grip_tolerance_m: After closing, a finger gap wider than the grasped item's width
             (from its fitted model) by more than this means the fingers stopped on something
@@ -60,9 +61,11 @@ class PickingControllerConfig:
             fingers are let go in the bin instead of riding out with the hand.
         max_recloses: How many times one grasp closes further before it is judged.
         max_ik_candidates: How many grasp candidates the reach IK tries at most.
-        max_grasp_attempts: How many grasps may close on the target: after a failed one the hand
-            backs out and the next candidate is planned; so too after a carry that left the
-            tote empty without a slip felt (the item never left its bin).
+        max_grasp_attempts: How many grasp candidates may close on the target (a retry of
+            the same grasp after a slip is not another): after a failed one the hand backs out
+            and the next candidate is planned; so too after a slip back into the bin on every
+            retry, and after a carry that left the tote empty without a slip felt (the item
+            never left its bin).
         max_relooks: How many times the robot looks around again before it plans the next
             candidate, when the failed grasp's hand touched the bin's contents (an approach held
             back, fingers that closed on nothing or on something else, a carry that left the

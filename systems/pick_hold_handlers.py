@@ -13,7 +13,8 @@ What the robot senses is its own finger joints and the head camera:
   back out along the way in to where the reach began, and plan again without that candidate
   (``max_grasp_attempts`` in all), then ``grasp_failed``.
 * LIFT / RETRACT: the gap closing by ``drop_gap_m`` means the item slipped back into its bin:
-  grasp again from the same plan (``drop_retries``), then ``dropped``.
+  grasp again from the same plan (``drop_retries``), then back out and plan the next candidate
+  (within ``max_grasp_attempts``), then ``dropped``.
 * PLACE: the carry; a slip on the way is judged by the place check (it may have fallen into the
   tote); the release; then the check: the arm withdraws, the head camera looks into the tote, and
   the pick is DONE only when something the segmenter labels the target lies there, or when
@@ -119,7 +120,7 @@ class HoldAndPlaceHandlers:
         """Backs out to plan again without the failed candidate, or fails as ``grasp_failed``
         (the fingers stopped ``gap_m`` apart)."""
         self._record_attempt(memory, f"grasp failed: {detail}")
-        if len(memory.grasp_attempts) >= self._config.max_grasp_attempts:
+        if self._out_of_attempts(memory):
             self._fail_backing_out(memory, t, GRASP_FAILED, detail, gap_m=gap_m)
             return
         memory.log.append((t, f"grasp failed: {detail}; backing out to try another grasp"))
@@ -138,7 +139,7 @@ class HoldAndPlaceHandlers:
         where it was commanded) and plan again without the candidate, or fail as
         ``grasp_failed``."""
         self._record_attempt(memory, f"approach blocked: {detail}")
-        if len(memory.grasp_attempts) >= self._config.max_grasp_attempts:
+        if self._out_of_attempts(memory):
             self._fail_backing_out(memory, t, GRASP_FAILED, detail, backout_waypoints(
                 memory.plan, q, memory.q_before_reach, self._base_indices
             ))
@@ -189,6 +190,12 @@ class HoldAndPlaceHandlers:
             gap_m, memory.plan.grasp.finger_open_m, self._config.release_margin_m
         )
         memory.gripper = memory.gripper.toward(t, open_m, self._config.close_s)
+
+    def _out_of_attempts(self, memory: PickMemory) -> bool:
+        """Whether as many candidates as ``max_grasp_attempts`` have closed on the target (a
+        retry of the same grasp after a slip is not another)."""
+        tried = {attempt["candidate"] for attempt in memory.grasp_attempts}
+        return len(tried) >= self._config.max_grasp_attempts
 
     @staticmethod
     def _record_attempt(memory: PickMemory, result: str) -> None:
@@ -251,7 +258,7 @@ class HoldAndPlaceHandlers:
         elif memory.carry_slip_detail:
             self._fail(memory, t, DROPPED, f"{memory.carry_slip_detail}; {detail}")
         elif (memory.place_check["object_pixels"] < config.place_check_min_pixels
-              and len(memory.grasp_attempts) < config.max_grasp_attempts):
+              and not self._out_of_attempts(memory)):
             self._grasp_again_after_empty_tote(memory, t, detail)
         else:
             self._fail(memory, t, PLACE_FAILED, detail)
@@ -322,9 +329,27 @@ class HoldAndPlaceHandlers:
             detail = self._after_retries(memory, detail) if memory.drop_retries_used else detail
             if mode == PickMode.PLACE:
                 self._fail(memory, t, DROPPED, detail)  # away from the shelf already
+            elif not self._out_of_attempts(memory):
+                self._slipped_out(memory, t, detail, gap)
             else:
-                self._fail_backing_out(memory, t, DROPPED, detail)
+                self._fail_backing_out(memory, t, DROPPED, detail, gap_m=gap)
         return True
+
+    def _slipped_out(self, memory: PickMemory, t: float, detail: str, gap_m: float) -> None:
+        """The item slipped back into its bin on every retry of this grasp: let go, rise out
+        of the bin, and plan again without the candidate (its retries begin anew)."""
+        last = memory.grasp_attempts[-1]
+        memory.grasp_attempts = [
+            *memory.grasp_attempts[:-1], {**last, "result": f"{last['result']}; slipped: {detail}"}
+        ]
+        memory.log.append((t, f"slipped: {detail}; backing out to try another grasp"))
+        memory.first_drop_detail, memory.drop_retries_used = "", 0
+        q_now, _ = self._commanded_q(memory, t)
+        self._let_go(memory, t, gap_m)
+        self._replan_after(memory, t, [
+            *retract_waypoints(memory.plan, q_now, from_grasp=memory.mode == PickMode.LIFT),
+            *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
+        ], start_s=t + self._config.close_s)
 
     def _retry_grasp(self, memory: PickMemory, t: float, detail: str) -> None:
         """The item slipped out into its bin (the robot felt its fingers close): open, go back to

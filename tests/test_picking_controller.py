@@ -27,6 +27,7 @@ from shelfpick.perception.label_map import LabelMapConfig, LabelOccupancyMap
 from shelfpick.planning.active_look_config import ActiveLookConfig
 from shelfpick.planning.look_around import LocalizationViewsConfig, LookAroundConfig
 from shelfpick.planning.next_best_view import CONVERGED, VIEW_BUDGET
+from shelfpick.planning.pick_plan import planned_candidate
 from shelfpick.planning.trajectories import sample_trajectory
 from shelfpick.scenarios.pipeline import make_station
 from shelfpick.scenarios.schema import load_scenario
@@ -311,7 +312,7 @@ def assert_backs_out_of_the_bin(alone, memory):
     assert command.Eval(alone.context)[0] == pytest.approx(memory.plan.grasp.finger_open_m)
 
 
-def test_fingers_closing_while_carrying_is_dropped(planned):
+def test_a_grasp_that_slips_on_its_retry_too_gives_way_to_the_next_candidate(planned):
     points, centroid = planned
     alone = Alone(no_look_config(), points, centroid)
     alone.simulator.Initialize()
@@ -336,10 +337,28 @@ def test_fingers_closing_while_carrying_is_dropped(planned):
     memory = alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 50.0)
     assert memory.mode == PickMode.LIFT and memory.grip_gap_m == pytest.approx(0.12)
     alone.set_fingers("right", 0.04)  # slips out again: 120 -> 80 mm
-    memory = alone.advance_until({PickMode.FAILED, PickMode.DONE}, 60.0)
+    # The same grasp slipped on its retry too: the hand lets go, backs out and plans the next
+    # candidate, which gets its own retry.
+    memory = alone.advance_until({PickMode.GRASP, PickMode.FAILED, PickMode.DONE}, 90.0)
+    assert memory.mode == PickMode.GRASP, memory.failure_detail
+    first, second = memory.grasp_attempts[0]["candidate"], planned_candidate(memory.plan).name
+    assert second != first
+    slipped = memory.grasp_attempts[-1]["result"]
+    assert "150.0 to 120.0 mm during LIFT; after 1 retry grasp(s)" in slipped
+    assert "120.0 to 80.0 mm" in slipped and memory.drop_retries_used == 0
+    arm = memory.arm
+    alone.set_fingers(arm, 0.075)
+    assert alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 100.0).mode == PickMode.LIFT
+    alone.set_fingers(arm, 0.06)
+    assert alone.advance_until({PickMode.APPROACH}, 110.0).drop_retries_used == 1
+    alone.set_fingers(arm, 0.075)
+    assert alone.advance_until({PickMode.LIFT, PickMode.FAILED}, 120.0).mode == PickMode.LIFT
+    alone.set_fingers(arm, 0.04)
+    # Two candidates slipped: the default budget is spent, the pick fails as dropped.
+    memory = alone.advance_until({PickMode.FAILED, PickMode.DONE}, 130.0)
     assert memory.failure_reason == DROPPED
     assert "150.0 to 120.0 mm during LIFT; after 1 retry grasp(s)" in memory.failure_detail
-    assert "120.0 to 80.0 mm" in memory.failure_detail
+    assert {a["candidate"] for a in memory.grasp_attempts} == {first, second}
     # It slipped while lifting, over its bin: the robot believes it fell back in.
     assert memory.believed_target_at() == BELIEVED_IN_BIN
 
@@ -386,9 +405,9 @@ def test_a_grip_that_settles_by_a_centimeter_is_no_slip(planned):
     assert memory.mode == PickMode.PLACE and memory.drop_retries_used == 0
 
 
-def test_without_retries_a_slip_is_dropped_at_once(planned):
+def test_without_retries_or_other_candidates_a_slip_is_dropped_at_once(planned):
     points, centroid = planned
-    alone = Alone(no_look_config(drop_retries=0), points, centroid)
+    alone = Alone(no_look_config(drop_retries=0, max_grasp_attempts=1), points, centroid)
     alone.simulator.Initialize()
     alone.advance_until({PickMode.GRASP, PickMode.FAILED}, 10.0)
     alone.set_fingers("right", 0.075)
