@@ -67,6 +67,7 @@ def place_verdict(
     min_pixels: int,
     grip_fit_target: bool = False,
     max_other_fraction: float = 0.5,
+    rode_along_label: int = -1,
 ) -> tuple[bool, str, dict]:
     """Whether the target lies in the tote, why not, and the record for ``result.json``.
 
@@ -76,6 +77,10 @@ def place_verdict(
     calls the target background in the tote; then a grip that held the fitted target's width
     into the tote (``grip_fit_target``) vouches for what lies there, unless the segmenter gives
     most of it (more than ``max_other_fraction`` of the object's pixels) one other item's label.
+    An item the map saw lying on the target before the grasp (``rode_along_label``) that the
+    segmenter sees in the tote too (``min_pixels`` of it) rode along: not a clean place. (Labels
+    of items that lay elsewhere are not taken for one: the segmenter calls parts of the target
+    in the tote other items often enough.)
 
     Args:
         pixels_in_tote: (object pixels, target pixels, the other label seen most, its pixels) as
@@ -84,6 +89,7 @@ def place_verdict(
         grip_fit_target: The fingers stopped as wide as the fitted target and felt no slip on
             the way.
         max_other_fraction: See above.
+        rode_along_label: The label of the item seen lying on the target (-1: none).
     """
     object_pixels, target_pixels, other_label, other_pixels = (
         int(round(value)) for value in pixels_in_tote
@@ -96,7 +102,13 @@ def place_verdict(
         "min_pixels": int(min_pixels),
         "grip_fit_target": bool(grip_fit_target),
         "by_grip": False,
+        "rode_along_label": int(rode_along_label),
     }
+    if rode_along_label >= 0 and other_label == rode_along_label and other_pixels >= min_pixels:
+        return False, (
+            f"the head camera sees {other_pixels} pixels labelled item {other_label} inside the "
+            f"tote ({target_pixels} the target): the item that lay on the target rode along"
+        ), record
     if object_pixels >= min_pixels and target_pixels >= min_pixels:
         return True, "", record
     if object_pixels >= min_pixels:

@@ -434,6 +434,7 @@ def _result(scenario: Scenario, options: PickOptions, systems: PickSystems,
         "controller_log": [[round(t, 3), entry] for t, entry in memory.log],
         "grasp_candidates": memory.grasp_candidates,
         "place_check": memory.place_check,
+        "resting_on_target": memory.resting_on_target,
         "grasp_attempts": memory.grasp_attempts,
         "nudge_moves": memory.nudge_moves,
         "X_WShelf_estimate": None

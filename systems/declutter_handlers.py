@@ -60,12 +60,12 @@ class DeclutterHandlers:
         return hidden and moves < self._look_around.active.max_declutter_moves
 
     def _start_unstack(self, context: Context, memory: PickMemory, t: float) -> bool:
-        """Before the target is planned: moves an item lying on it, within ``unstack.max_moves``;
-        True when the move started."""
+        """Before the target is planned: notes an item lying on it (``resting_on_target``, which
+        the place check looks for in the tote) and moves it, within ``unstack.max_moves``; True
+        when the move started."""
         unstack = self._config.unstack
-        moves = sum(move["why"] == RESTING_ON_TARGET for move in memory.declutter_moves)
         label_map = self._map_port.Eval(context) if self._map_port.HasValue(context) else None
-        if moves >= unstack.max_moves or label_map is None:
+        if label_map is None:
             return False
         target_box, _ = self._target_box(context)
         with stage("ik_planning"):
@@ -73,7 +73,9 @@ class DeclutterHandlers:
                 map_grid_of(label_map, self._target_label), label_map.label_flat(),
                 self._target_label, target_box, ignore_labels=(BACKGROUND_LABEL,), config=unstack,
             )
-        if resting is None:
+        memory.resting_on_target = None if resting is None else resting.record()
+        moves = sum(move["why"] == RESTING_ON_TARGET for move in memory.declutter_moves)
+        if resting is None or moves >= unstack.max_moves:
             return False
         if memory.q_standing is None:
             # The fixed look-around ends at its last view: the move starts and ends there.

@@ -251,6 +251,7 @@ class HoldAndPlaceHandlers:
             self._tote_port.Eval(context), config.place_check_min_pixels,
             grip_fit_target=config.place_check_grip_vouches and self._grip_fit_target(memory),
             max_other_fraction=config.place_check_max_other_fraction,
+            rode_along_label=(memory.resting_on_target or {}).get("label", -1),
         )
         memory.log.append((t, f"place check: {memory.place_check}"))
         if placed:

@@ -114,6 +114,9 @@ class PickMemory:
             look-around (a declutter move starts another); ``look_search_queue`` the fixed views
             left to search while the target is not found (None before the search).
         declutter_moves: Each declutter move: the item moved, where to, and how it went.
+        resting_on_target: The item the map showed lying on the target when the reach was last
+            planned (``RestingItem.record()``; None: none): the place check looks for it in the
+            tote.
         nudge_moves: Each nudge of the target away from a wall: why, how far, and how it went
             (or why it could not be planned).
         walked_to_stance_from: The base's ``[x, y, yaw]`` when the pick began away from its
@@ -162,6 +165,7 @@ class PickMemory:
     declutter_phase: DeclutterPhase = DeclutterPhase.APPROACH
     declutter_plans: tuple | None = None
     declutter_moves: list[dict] = dataclasses.field(default_factory=list)
+    resting_on_target: dict | None = None
     nudge_phase: NudgePhase = NudgePhase.APPROACH
     nudge_reach: NudgeReach | None = None
     nudge_moves: list[dict] = dataclasses.field(default_factory=list)

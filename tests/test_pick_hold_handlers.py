@@ -178,6 +178,20 @@ def test_the_place_check_decides_done(dumbbell, pixels, vouches, mode, reason):
     assert any("place check: looking into the tote" in entry for _, entry in memory.log)
 
 
+def test_an_item_that_lay_on_the_target_seen_in_the_tote_fails_the_place(dumbbell):
+    points, centroid, fit = dumbbell
+    config = no_look_config(max_grasp_attempts=1)
+    alone = with_fit_and_tote(Alone(config, points, centroid), fit, [900.0, 600.0, 29.0, 300.0])
+    memory = carry_to_release(alone, 40.0)
+    assert memory.mode == PickMode.PLACE
+    # As the map had shown it when the reach was planned: item 29 lay on the target.
+    memory.resting_on_target = {"label": 29, "contact_columns": 12, "num_voxels": 80}
+    memory = alone.advance_until({PickMode.DONE, PickMode.FAILED}, 70.0)
+    assert memory.failure_reason == PLACE_FAILED
+    assert "rode along" in memory.failure_detail
+    assert memory.place_check["rode_along_label"] == 29
+
+
 def test_an_empty_tote_without_a_slip_sends_the_robot_back_for_the_next_candidate(dumbbell):
     points, centroid, fit = dumbbell
     alone = with_fit_and_tote(Alone(no_look_config(), points, centroid), fit,

@@ -535,13 +535,13 @@ def test_config_errors_name_the_nested_field_and_value():
         bad_views.validate()
 
 
-def test_an_item_lying_on_the_target_is_moved_off_it_before_the_target_is_planned():
+def map_with_an_item_on_the_dumbbell():
+    """The dumbbell's points and centroid, and a map where item 9 lies on it."""
     points, centroid = dumbbell_points()
     box = bin_inner_box_W("bin_I", RigidTransform())
     label_map = LabelOccupancyMap(box.X_ShelfBin, box.size_m, LabelMapConfig(voxel_size_m=0.01))
     label_map.add_miss(np.arange(int(np.prod(label_map.grid.shape))))  # all seen, all free
     on_top = 9
-    top_z = centroid[2] + 0.065 / 2
     resting = box_points(centroid + [0.0, 0.03, 0.065 / 2 + 0.02], (0.06, 0.06, 0.04), num=13)
     # The map's voxels, dense (each item one connected piece).
     dense = box_points(centroid, (0.075, 0.155, 0.065), num=32)
@@ -550,6 +550,23 @@ def test_an_item_lying_on_the_target_is_moved_off_it_before_the_target_is_planne
         delta = np.zeros((len(voxels), label_map.num_channels), np.float32)
         delta[:, label_map.channel_of(label)] = 6.0
         label_map.add_hit_log_odds(voxels, delta)
+    return points, centroid, label_map, on_top
+
+
+def test_an_item_lying_on_the_target_is_noted_for_the_place_check_when_not_moved():
+    points, centroid, label_map, on_top = map_with_an_item_on_the_dumbbell()
+    alone = Alone(no_look_config(), points, centroid, target_label=TARGET_LABEL)  # no moves
+    alone.controller.GetInputPort("map").FixValue(alone.context, label_map)
+    alone.simulator.Initialize()
+    memory = alone.advance_until({PickMode.DECLUTTER, PickMode.APPROACH, PickMode.FAILED}, 5.0)
+    assert memory.mode == PickMode.APPROACH and not memory.declutter_moves
+    assert memory.resting_on_target["label"] == on_top
+    assert memory.resting_on_target["contact_columns"] >= 6
+
+
+def test_an_item_lying_on_the_target_is_moved_off_it_before_the_target_is_planned():
+    points, centroid, label_map, on_top = map_with_an_item_on_the_dumbbell()
+    top_z = centroid[2] + 0.065 / 2
     config = no_look_config()
     config.unstack.max_moves = 1
     alone = Alone(config, points, centroid, target_label=TARGET_LABEL)
