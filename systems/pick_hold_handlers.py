@@ -19,7 +19,8 @@ What the robot senses is its own finger joints and the head camera:
   tote); the release; then the check: the arm withdraws, the head camera looks into the tote, and
   the pick is DONE only when something the segmenter labels the target lies there, or when
   the grip that carried it there fit the fitted target's width and the segmenter names no other
-  item for most of what lies there (``place_failed``, or ``dropped`` after a slip). When
+  item for most of what lies there; and never when it sees the item the map showed lying on
+  the target there too: it rode along (``place_failed``, or ``dropped`` after a slip). When
   nothing at all lies there and no slip was felt, the item most likely never left its bin: the
   robot goes back and plans the next candidate, within ``max_grasp_attempts``.
 """
