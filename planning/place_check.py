@@ -103,8 +103,10 @@ def place_verdict(
         "grip_fit_target": bool(grip_fit_target),
         "by_grip": False,
         "rode_along_label": int(rode_along_label),
+        "rode_along": False,
     }
     if rode_along_label >= 0 and other_label == rode_along_label and other_pixels >= min_pixels:
+        record["rode_along"] = True
         return False, (
             f"the head camera sees {other_pixels} pixels labelled item {other_label} inside the "
             f"tote ({target_pixels} the target): the item that lay on the target rode along"

@@ -177,8 +177,13 @@ class PickMemory:
         """Where the robot believes the target is: in the tote (it finished the pick), outside
         the bins and the tote (it felt the item slip out while carrying it away from the shelf),
         or still in its bin (every other ending: a slip while lifting or backing out lets it fall
-        back in, and the other failures never took it out)."""
-        if self.mode == PickMode.DONE:
+        back in, and the other failures never took it out). A place that failed because the item
+        lying on the target rode along into the tote leaves the target in the tote too, when the
+        head camera saw it there."""
+        check = self.place_check or {}
+        if self.mode == PickMode.DONE or (
+            check.get("rode_along") and check["target_pixels"] >= check["min_pixels"]
+        ):
             return BELIEVED_IN_TOTE
         if self.failure_reason == DROPPED and self.carry_slip_detail:
             return BELIEVED_OUTSIDE

@@ -4,12 +4,19 @@ that stops too wide backs out and tries the next candidate; the place check deci
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
-from test_picking_controller import Alone, dumbbell_points, no_look_config
+from test_picking_controller import (
+    TARGET_LABEL,
+    Alone,
+    dumbbell_points,
+    map_with_an_item_on_the_dumbbell,
+    no_look_config,
+)
 
 from shelfpick.models.humanoid import GRIPPER_OPEN_M
 from shelfpick.perception.model_fit import ModelFit, model_primitive
 from shelfpick.planning.look_around import LookAroundConfig
 from shelfpick.systems.picking_controller import (
+    BELIEVED_IN_TOTE,
     BELIEVED_OUTSIDE,
     DROPPED,
     GRASP_FAILED,
@@ -178,18 +185,22 @@ def test_the_place_check_decides_done(dumbbell, pixels, vouches, mode, reason):
     assert any("place check: looking into the tote" in entry for _, entry in memory.log)
 
 
-def test_an_item_that_lay_on_the_target_seen_in_the_tote_fails_the_place(dumbbell):
-    points, centroid, fit = dumbbell
+def test_an_item_that_lay_on_the_target_seen_in_the_tote_fails_the_place():
+    points, centroid, label_map, on_top = map_with_an_item_on_the_dumbbell()
     config = no_look_config(max_grasp_attempts=1)
-    alone = with_fit_and_tote(Alone(config, points, centroid), fit, [900.0, 600.0, 29.0, 300.0])
+    alone = Alone(config, points, centroid, target_label=TARGET_LABEL)
+    alone.controller.GetInputPort("map").FixValue(alone.context, label_map)
+    # The tote holds the target and 300 pixels of the item that lay on it.
+    alone.controller.GetInputPort("pixels_in_tote").FixValue(
+        alone.context, np.array([900.0, 600.0, on_top, 300.0]))
     memory = carry_to_release(alone, 40.0)
-    assert memory.mode == PickMode.PLACE
-    # As the map had shown it when the reach was planned: item 29 lay on the target.
-    memory.resting_on_target = {"label": 29, "contact_columns": 12, "num_voxels": 80}
+    assert memory.mode == PickMode.PLACE and memory.resting_on_target["label"] == on_top
     memory = alone.advance_until({PickMode.DONE, PickMode.FAILED}, 70.0)
     assert memory.failure_reason == PLACE_FAILED
-    assert "rode along" in memory.failure_detail
-    assert memory.place_check["rode_along_label"] == 29
+    assert "the item that lay on the target rode along" in memory.failure_detail
+    assert memory.place_check["rode_along"]
+    # The target was seen in the tote: the robot believes it is there, beside the other item.
+    assert memory.believed_target_at() == BELIEVED_IN_TOTE
 
 
 def test_an_empty_tote_without_a_slip_sends_the_robot_back_for_the_next_candidate(dumbbell):

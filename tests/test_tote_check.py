@@ -87,7 +87,8 @@ def test_the_verdict_needs_enough_pixels_and_says_what_it_saw():
     assert placed and detail == ""
     assert record == {"object_pixels": 120, "target_pixels": 100, "other_label": 7,
                       "other_label_pixels": 15, "min_pixels": 40, "grip_fit_target": False,
-                      "by_grip": False, "rode_along_label": -1}
+                      "by_grip": False, "rode_along_label": -1,
+                      "rode_along": False}
     placed, detail, _ = place_verdict([700.0, 0.0, 33.0, 205.0], 40)
     assert not placed and "another item is there" in detail and "only 0 of them" in detail
     placed, detail, record = place_verdict([3.0, 0.0, -1.0, 0.0], 40)
@@ -119,7 +120,7 @@ def test_an_item_seen_lying_on_the_target_and_then_in_the_tote_rode_along():
     seen = [2659.0, 1703.0, 29.0, 484.0]
     assert place_verdict(seen, 40)[0]
     placed, detail, record = place_verdict(seen, 40, grip_fit_target=True, rode_along_label=29)
-    assert not placed and record["rode_along_label"] == 29
+    assert not placed and record["rode_along_label"] == 29 and record["rode_along"]
     assert "484 pixels labelled item 29" in detail and "rode along" in detail
     # Another item's label on part of the target is no such sign: only the one that lay on it.
     assert place_verdict(seen, 40, rode_along_label=15)[0]
