@@ -66,13 +66,15 @@ class TargetTry:
     """What the run did for one work-order entry (time in sim seconds; failure reason "" when
     the robot believes it moved the target into the tote, "not_tried" when time ran out), and
     where the robot believes the target ended: ``"tote"``, ``"bin"`` (it never left, or fell
-    back in) or ``"outside"`` (it slipped out on the way to the tote)."""
+    back in) or ``"outside"`` (it slipped out on the way to the tote); ``rode_along`` names the
+    item the robot saw lying on the target before the grasp and then in the tote beside it."""
 
     bin: str
     item: str
     time_s: float
     failure_reason: str
     believed_at: str = ""
+    rode_along: str = ""
 
     def __post_init__(self):
         if not self.believed_at:  # frozen: the default is set once, here
@@ -134,7 +136,8 @@ def _penalty(end: ItemEnd, points: int, reason: str) -> dict:
 def apc_output(task: ApcTask, tries: list[TargetTry]) -> dict:
     """The challenge's output file from what the robot believes: each target it believes it
     moved leaves its bin for the tote, and each it felt slip out of its hand on the way to the
-    tote (``believed_at`` outside) leaves its bin for neither."""
+    tote (``believed_at`` outside) leaves its bin for neither; an item it saw ride along into
+    the tote (``rode_along``) leaves the target's bin for the tote too."""
     contents = {name: list(items) for name, items in task.bin_contents.items()}
     tote = []
     for attempt in tries:
@@ -142,6 +145,9 @@ def apc_output(task: ApcTask, tries: list[TargetTry]) -> dict:
             contents[attempt.bin].remove(attempt.item)
             if attempt.believed_at == BELIEVED_IN_TOTE:
                 tote.append(attempt.item)
+        if attempt.rode_along and attempt.rode_along in contents.get(attempt.bin, []):
+            contents[attempt.bin].remove(attempt.rode_along)
+            tote.append(attempt.rode_along)
     return {"bin_contents": contents, "tote_contents": tote}
 
 

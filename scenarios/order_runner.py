@@ -27,6 +27,7 @@ import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.math import RigidTransform
 
+from shelfpick.models.catalog import item_by_label
 from shelfpick.models.scene import sample_drop_poses
 from shelfpick.models.shelf import BIN_NAMES, bin_inner_box_W
 from shelfpick.planning.look_around import LOOK_AROUND_MODES
@@ -259,6 +260,13 @@ def _believed_failure(result: dict) -> str:
     return result.get("failure_reason") or "not_done"
 
 
+def rode_along_item(result: dict) -> str:
+    """The item the robot saw ride along into the tote with the target ("" when none), from a
+    pick's ``result.json``."""
+    check = result.get("place_check") or {}
+    return item_by_label(check["rode_along_label"]).name if check.get("rode_along") else ""
+
+
 def _off_shelf(ends: dict) -> frozenset[str]:
     """The item instances not in any bin (the next pick does not blame itself for them)."""
     return frozenset(name for name, end in ends.items() if end.where != IN_BIN)
@@ -320,7 +328,8 @@ def _try_target(task: ApcTask, options: OrderOptions, record: _TargetRecord,
     record.result["walked_to_stance_from"] = _walked_from(run)
     record.try_ = TargetTry(planned.bin, planned.item, world.now_s - now,
                             _believed_failure(run.result),
-                            run.result.get("controller_believed_target_at", ""))
+                            run.result.get("controller_believed_target_at", ""),
+                            rode_along_item(run.result))
 
 
 def run_order(task: ApcTask, options: OrderOptions, task_file: str = "") -> dict:
@@ -444,5 +453,6 @@ __all__ = [
     "order_scenario",
     "order_table",
     "planned_targets",
+    "rode_along_item",
     "run_order",
 ]

@@ -132,6 +132,10 @@ def test_the_output_file_is_what_the_robot_believes():
     # A target it failed to grasp stays in its bin.
     kept = apc_output(task, [TargetTry("bin_K", CUP, 20.0, "grasp_failed")])
     assert kept["bin_contents"]["bin_K"] == [CUP] and kept["tote_contents"] == []
+    # The book that lay on the ball, seen in the tote beside it: both leave bin_H.
+    along = apc_output(task, [TargetTry("bin_H", BALL, 41.0, "place_failed", believed_at="tote",
+                                        rode_along=BOOK)])
+    assert along["tote_contents"] == [BALL, BOOK] and along["bin_contents"]["bin_H"] == [CUP]
 
 
 def test_the_order_picks_the_most_expected_points_per_second_first():

@@ -25,6 +25,7 @@ from shelfpick.scenarios.order_runner import (
     drop_poses,
     order_scenario,
     order_table,
+    rode_along_item,
     run_order,
 )
 from shelfpick.scenarios.pipeline import make_station
@@ -206,3 +207,10 @@ def test_two_targets_are_picked_one_after_the_other_in_one_world(tmp_path):
     assert set(output) == {"bin_contents", "tote_contents"}
     assert (tmp_path / "order.md").read_text().count("\n") == 2 + 3 + len(score["penalties"]) + 1
     assert (tmp_path / "01_bin_G_crayola_24_ct" / "result.json").is_file()
+
+
+def test_the_item_that_rode_along_is_named_from_the_place_check():
+    check = {"rode_along": True, "rode_along_label": 29}
+    assert rode_along_item({"place_check": check}) == "rawlings_baseball"
+    assert rode_along_item({"place_check": {**check, "rode_along": False}}) == ""
+    assert rode_along_item({"place_check": None}) == ""
