@@ -72,7 +72,6 @@ def test_a_grip_fits_the_item_within_the_tolerance_either_way():
     assert not grip_fits_item(0.010, 0.0353, 0.025)  # narrower: not the item's width
 
 
-
 def test_fingers_that_stopped_wide_open_past_their_stop_to_let_go():
     # Two items wedged 14 cm apart: opening to the approach's 6 cm per finger keeps them wedged.
     assert release_opening_m(0.14, 0.06, 0.015) == pytest.approx(0.085)
