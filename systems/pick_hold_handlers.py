@@ -130,10 +130,8 @@ class HoldAndPlaceHandlers:
         # Once the fingers are open (rising with them shut lifts what they hold), up and out of
         # the bin, then back where the first plan started: a posture the next plan's way in is
         # checked from (from the failed pre-grasp, a new one may sweep through the lip).
-        self._replan_after(memory, t, [
-            *retract_waypoints(memory.plan, q_now, from_grasp=True),
-            *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
-        ], start_s=t + self._config.close_s)
+        self._replan_after(memory, t, self._way_out(memory, q_now, from_grasp=True),
+                           start_s=t + self._config.close_s)
 
     def _approach_blocked(self, memory: PickMemory, t: float, q: np.ndarray, detail: str) -> None:
         """The hand never reached the grasp: back out the way in from where it stands (not from
@@ -175,10 +173,7 @@ class HoldAndPlaceHandlers:
             # on out.
             from_grasp = memory.mode in (PickMode.GRASP, PickMode.LIFT)
             start_s += self._config.close_s * from_grasp
-            waypoints = [
-                *retract_waypoints(memory.plan, q_now, from_grasp=from_grasp),
-                *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
-            ]
+            waypoints = self._way_out(memory, q_now, from_grasp)
         self._fail(memory, t, reason, detail)
         self._let_go(memory, t, gap_m)
         memory.trajectory = self._trajectory(start_s, waypoints)
@@ -197,6 +192,23 @@ class HoldAndPlaceHandlers:
         retry of the same grasp after a slip is not another)."""
         tried = {attempt["candidate"] for attempt in memory.grasp_attempts}
         return len(tried) >= self._config.max_grasp_attempts
+
+    def _way_out(self, memory: PickMemory, q_now: np.ndarray,
+                 from_grasp: bool) -> list[np.ndarray]:
+        """Out of the bin (``from_grasp``: up to the lift first, the way the hand came down),
+        then back where the reach started."""
+        return [
+            *retract_waypoints(memory.plan, q_now, from_grasp=from_grasp),
+            *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
+        ]
+
+    @staticmethod
+    def _add_to_last_attempt(memory: PickMemory, what: str) -> None:
+        """Appends ``what`` happened next to the last grasp attempt's result."""
+        last = memory.grasp_attempts[-1]
+        memory.grasp_attempts = [
+            *memory.grasp_attempts[:-1], {**last, "result": f"{last['result']}; {what}"}
+        ]
 
     @staticmethod
     def _record_attempt(memory: PickMemory, result: str) -> None:
@@ -278,10 +290,7 @@ class HoldAndPlaceHandlers:
         """Nothing reached the tote, and the fingers felt no slip: the item most likely never
         left its bin (a grip on its edge, or on air beside it). Back to where the look-around
         ended, and plan again without that candidate."""
-        last = memory.grasp_attempts[-1]
-        memory.grasp_attempts = [
-            *memory.grasp_attempts[:-1], {**last, "result": f"{last['result']}; {detail}"}
-        ]
+        self._add_to_last_attempt(memory, detail)
         memory.log.append((t, f"{detail}; going back to try another grasp"))
         q_now, _ = self._commanded_q(memory, t)
         self._replan_after(memory, t, [q_now, memory.q_before_reach])
@@ -340,18 +349,14 @@ class HoldAndPlaceHandlers:
     def _slipped_out(self, memory: PickMemory, t: float, detail: str, gap_m: float) -> None:
         """The item slipped back into its bin on every retry of this grasp: let go, rise out
         of the bin, and plan again without the candidate (its retries begin anew)."""
-        last = memory.grasp_attempts[-1]
-        memory.grasp_attempts = [
-            *memory.grasp_attempts[:-1], {**last, "result": f"{last['result']}; slipped: {detail}"}
-        ]
+        self._add_to_last_attempt(memory, f"slipped: {detail}")
         memory.log.append((t, f"slipped: {detail}; backing out to try another grasp"))
         memory.first_drop_detail, memory.drop_retries_used = "", 0
         q_now, _ = self._commanded_q(memory, t)
         self._let_go(memory, t, gap_m)
-        self._replan_after(memory, t, [
-            *retract_waypoints(memory.plan, q_now, from_grasp=memory.mode == PickMode.LIFT),
-            *return_waypoints(memory.plan, memory.q_before_reach, self._base_indices),
-        ], start_s=t + self._config.close_s)
+        self._replan_after(memory, t,
+                           self._way_out(memory, q_now, from_grasp=memory.mode == PickMode.LIFT),
+                           start_s=t + self._config.close_s)
 
     def _retry_grasp(self, memory: PickMemory, t: float, detail: str) -> None:
         """The item slipped out into its bin (the robot felt its fingers close): open, go back to
