@@ -224,6 +224,18 @@ def read_label(root: str | Path, index: int) -> np.ndarray:
     return _imread(Path(root) / f"{sample_stem(index)}_label.png", cv2.IMREAD_UNCHANGED)
 
 
+def read_sample_meta(root: str | Path, index: int) -> dict:
+    """Returns the per-sample JSON dictionary of sample ``index``.
+
+    Raises:
+        FileNotFoundError: naming the path when the sample has no metadata file.
+    """
+    meta_path = Path(root) / f"{sample_stem(index)}_meta.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"missing sample metadata {meta_path}")
+    return json.loads(meta_path.read_text())
+
+
 def read_sample(root: str | Path, index: int) -> Sample:
     """Reads all four files of sample ``index``."""
     root = Path(root)
@@ -231,14 +243,12 @@ def read_sample(root: str | Path, index: int) -> Sample:
     depth_mm = _imread(root / f"{stem}_depth.png", cv2.IMREAD_UNCHANGED)
     depth_m = depth_mm.astype(np.float32) / 1000.0
     depth_m[depth_mm == 0] = np.nan
-    meta_path = root / f"{stem}_meta.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"missing sample metadata {meta_path}")
+    meta = read_sample_meta(root, index)
     return Sample(
         color=read_color(root, index),
         depth_m=depth_m,
         label=read_label(root, index),
-        meta=json.loads(meta_path.read_text()),
+        meta=meta,
     )
 
 

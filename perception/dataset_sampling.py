@@ -15,7 +15,15 @@ and its index); this module holds no Drake world.
   lowered by 0/50/100/150 mm (the look-around heights); it is yawed toward the bin's center and
   pitched to look into it, with one of 3 pitch offsets 15 deg apart (-15, 0, +15) around that
   gaze, plus jitter (a few cm of position, a few deg of yaw/pitch/roll).
-* Color (:func:`jitter_color`): brightness, white balance and sensor noise.
+* Color (:func:`jitter_color`): brightness, white balance and sensor noise; with the domain
+  randomization of :func:`benchmark_like_config` also hue and saturation shifts and a defocus blur.
+* The world (:func:`sample_scene_world`, only where the config asks for it): the shelf displaced
+  from its nominal pose as the pick benchmark's scenes displace it, the color rendered at the
+  stored size without supersampling (as the pick's 320x240 head camera renders it: aliased edges),
+  and the pick's own lighting (the renderer's default headlight) instead of random lights.
+
+The defaults draw none of the world's randomness and none of the extra color jitter, so a dataset
+of an earlier seed renders bit for bit as before.
 
 Images are stored at 320x240 (fov_y 45 deg, fov_x ~58 deg: an Xtion-like head camera; at 640x480
 the same fov has twice the focal length), which keeps CPU training feasible. The segmenter runs a
@@ -27,8 +35,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 
 from shelfpick.models.catalog import item_names
 from shelfpick.models.scene import sample_drop_poses
@@ -63,6 +72,16 @@ class GenerationConfig:
         standing_y_m: (min, max) of the camera's y (the robot's standing point across the shelf).
         position_jitter_m: Uniform jitter of the camera position per axis.
         angle_jitter_deg: Uniform jitter of yaw, pitch and roll.
+        shelf_offset_m: The shelf is displaced uniformly within +- this in world x and y.
+        shelf_yaw_deg: ...and turned uniformly within +- this about world z.
+        native_color_probability: Share of scenes whose color is rendered at the stored size
+            (no supersampling), as the pick's camera renders it.
+        pick_lighting_probability: Share of scenes lit as the pick's world is (the renderer's
+            default light, no random lights).
+        hue_jitter_deg: Each image's hue is shifted uniformly within +- this.
+        saturation_jitter: ...and its saturation scaled by a factor within 1 +- this.
+        max_blur_sigma_px: Each image is blurred by a Gaussian of sigma uniform in [0, this]
+            (defocus and motion a real camera adds; 0: none).
     """
 
     num_images: int = 100
@@ -82,6 +101,13 @@ class GenerationConfig:
     standing_y_m: tuple[float, float] = (-0.30, 0.30)
     position_jitter_m: float = 0.03
     angle_jitter_deg: float = 3.0
+    shelf_offset_m: float = 0.0
+    shelf_yaw_deg: float = 0.0
+    native_color_probability: float = 0.0
+    pick_lighting_probability: float = 0.0
+    hue_jitter_deg: float = 0.0
+    saturation_jitter: float = 0.0
+    max_blur_sigma_px: float = 0.0
 
     def validate(self) -> None:
         """Raises ValueError naming the first bad field."""
@@ -100,11 +126,81 @@ class GenerationConfig:
         if self.settle_time_s < 0 or self.time_step_s <= 0:
             raise ValueError(f"settle_time_s must be >= 0 and time_step_s > 0, got "
                              f"{self.settle_time_s}, {self.time_step_s}")
+        for name in ("shelf_offset_m", "shelf_yaw_deg", "hue_jitter_deg", "max_blur_sigma_px"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        for name in ("native_color_probability", "pick_lighting_probability",
+                     "robot_row_probability", "saturation_jitter"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 <= value <= 1):
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
 
     def intrinsics(self) -> dict:
         """Returns fx, fy, cx, cy of the stored images (Drake's CameraInfo convention)."""
         fy = 0.5 * self.height / math.tan(0.5 * math.radians(self.fov_y_deg))
         return {"fx": fy, "fy": fy, "cx": self.width / 2 - 0.5, "cy": self.height / 2 - 0.5}
+
+
+def benchmark_like_config(num_images: int, seed: int, **overrides) -> GenerationConfig:
+    """The generation settings of scenes drawn the way the pick benchmark draws them, with the
+    domain randomization a real camera would need.
+
+    Every bin of rows D to L equally likely (``shelfpick scenes --bins bin_D ... bin_L``), 1 to 7
+    items a bin (a target and up to 6 clutter), the shelf displaced by up to 5 cm and 5 degrees
+    (``scenarios/scene_generator.py``), half the scenes' color rendered natively at the stored
+    size as the pick's 320x240 camera renders it, a third lit as the pick's world, plus hue,
+    saturation and blur jitter.
+
+    Args:
+        num_images: Number of images.
+        seed: Generation seed.
+        **overrides: Any other :class:`GenerationConfig` field.
+    """
+    settings = dict(
+        num_images=num_images, seed=seed, items_per_bin=(1, 7),
+        robot_row_probability=len(ROBOT_ROWS) / (len(ROBOT_ROWS) + len(UPPER_ROWS)),
+        shelf_offset_m=0.05, shelf_yaw_deg=5.0, native_color_probability=0.5,
+        pick_lighting_probability=1.0 / 3.0, hue_jitter_deg=6.0, saturation_jitter=0.2,
+        max_blur_sigma_px=1.0,
+    )
+    settings.update(overrides)
+    return GenerationConfig(**settings)
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneWorld:
+    """The world draws of one scene (:func:`sample_scene_world`).
+
+    Attributes:
+        X_WShelf: The shelf's pose.
+        native_color: Color rendered at the stored size (no supersampling).
+        pick_lighting: Lit by the renderer's default light, as the pick's world is.
+    """
+
+    X_WShelf: RigidTransform
+    native_color: bool
+    pick_lighting: bool
+
+    def record(self) -> dict:
+        """A JSON-ready dict."""
+        return {"X_WShelf": self.X_WShelf.GetAsMatrix4().tolist(),
+                "native_color": self.native_color, "pick_lighting": self.pick_lighting}
+
+
+def sample_scene_world(rng: np.random.Generator, config: GenerationConfig) -> SceneWorld:
+    """Draws the shelf's pose, the color's render size and the lighting of one scene; draws
+    nothing for what the config leaves off (then earlier seeds render as before)."""
+    X_WShelf = RigidTransform()
+    if config.shelf_offset_m > 0 or config.shelf_yaw_deg > 0:
+        x, y = rng.uniform(-config.shelf_offset_m, config.shelf_offset_m, size=2)
+        yaw = math.radians(float(rng.uniform(-config.shelf_yaw_deg, config.shelf_yaw_deg)))
+        X_WShelf = RigidTransform(RotationMatrix.MakeZRotation(yaw), [float(x), float(y), 0.0])
+    native = bool(config.native_color_probability > 0
+                  and rng.random() < config.native_color_probability)
+    pick_lighting = bool(config.pick_lighting_probability > 0
+                         and rng.random() < config.pick_lighting_probability)
+    return SceneWorld(X_WShelf=X_WShelf, native_color=native, pick_lighting=pick_lighting)
 
 
 def look_at_X_WC(p_WC: np.ndarray, p_WTarget: np.ndarray, roll_rad: float = 0.0) -> np.ndarray:
@@ -232,18 +328,40 @@ def picking_face_x_W(X_WShelf: RigidTransform) -> float:
     return float(X_WBin[0, 3] + 0.5 * np.asarray(box.size_m)[0])
 
 
-def jitter_color(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Returns ``rgb`` with random brightness, white balance and Gaussian sensor noise."""
+def jitter_color(rgb: np.ndarray, rng: np.random.Generator,
+                 config: GenerationConfig | None = None) -> np.ndarray:
+    """Returns ``rgb`` with random brightness, white balance and Gaussian sensor noise; with
+    ``config``'s hue, saturation and blur jitter too (each drawn only when it is on)."""
     image = rgb.astype(np.float32)
     gains = rng.uniform(0.85, 1.15) * rng.uniform(0.95, 1.05, size=3)
     image = image * gains.astype(np.float32)
+    if config is not None and (config.hue_jitter_deg > 0 or config.saturation_jitter > 0):
+        image = _shift_hue_saturation(image, rng, config)
+    if config is not None and config.max_blur_sigma_px > 0:
+        sigma = float(rng.uniform(0.0, config.max_blur_sigma_px))
+        if sigma > 0.05:
+            image = cv2.GaussianBlur(image, (0, 0), sigmaX=sigma)
     noise_sigma = rng.uniform(0.0, 3.0)
     image += rng.normal(0.0, noise_sigma, size=image.shape).astype(np.float32)
     return np.clip(np.round(image), 0, 255).astype(np.uint8)
 
 
+def _shift_hue_saturation(image: np.ndarray, rng: np.random.Generator,
+                          config: GenerationConfig) -> np.ndarray:
+    """The float RGB image (0..255 scale) with its hue turned and its saturation scaled."""
+    hue_shift = float(rng.uniform(-config.hue_jitter_deg, config.hue_jitter_deg))
+    saturation = float(rng.uniform(1 - config.saturation_jitter, 1 + config.saturation_jitter))
+    # OpenCV's float HSV: hue in degrees [0, 360), saturation and value in [0, 1].
+    hsv = cv2.cvtColor(np.clip(image, 0, 255) / 255.0, cv2.COLOR_RGB2HSV)
+    hsv[..., 0] = np.mod(hsv[..., 0] + hue_shift, 360.0)
+    hsv[..., 1] = np.clip(hsv[..., 1] * saturation, 0.0, 1.0)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB) * 255.0
+
+
 __all__ = [
     "GenerationConfig",
+    "SceneWorld",
+    "benchmark_like_config",
     "LOOK_AROUND_LOWERINGS_M",
     "PITCH_OFFSETS_DEG",
     "ROBOT_ROWS",
@@ -254,6 +372,7 @@ __all__ = [
     "pitch_about_camera_x",
     "sample_scene",
     "sample_scene_contents",
+    "sample_scene_world",
     "sample_view_X_WC",
     "sample_view_bin",
 ]

@@ -75,7 +75,8 @@ SUBCOMMANDS: list[Subcommand] = [
     ),
     Subcommand(
         name="eval",
-        help="evaluate a checkpoint on a dataset: pixel accuracy, mean IU, per-class IU",
+        help="evaluate a checkpoint on a dataset: pixel accuracy and mean IU with bootstrap "
+        "intervals over scenes, per-class IU with its pixels and scenes",
         module="shelfpick.scenarios.segmentation_cli",
         add_arguments="add_eval_arguments",
         handler="run_eval",

@@ -13,9 +13,10 @@ import sys
 from pathlib import Path
 
 from shelfpick.perception.dataset import SPLITS
-from shelfpick.perception.dataset_sampling import GenerationConfig
+from shelfpick.perception.dataset_sampling import GenerationConfig, benchmark_like_config
 from shelfpick.perception.evaluation import evaluate_checkpoint, format_metrics_table
 from shelfpick.perception.fcn import DEFAULT_WIDTH, model_names
+from shelfpick.perception.seg_bootstrap import MIN_CLASS_PIXELS, MIN_CLASS_SCENES, NUM_RESAMPLES
 from shelfpick.perception.train import TrainConfig, train
 from shelfpick.scenarios.dataset_generation import generate_dataset
 
@@ -30,14 +31,22 @@ def add_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-width", type=int, default=defaults.width)
     parser.add_argument("--image-height", type=int, default=defaults.height)
     parser.add_argument("--settle-time-s", type=float, default=defaults.settle_time_s)
+    parser.add_argument(
+        "--like-benchmark", action="store_true",
+        help="draw scenes the way the pick benchmark does (every bin of rows D-L, 1-7 items, the "
+             "shelf displaced) with domain randomization (native and supersampled color, the "
+             "pick's lighting and random lights, hue, saturation and blur jitter)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def run_dataset(args: argparse.Namespace) -> int:
     """Generates the dataset; prints images/s."""
-    config = GenerationConfig(
-        num_images=args.num, seed=args.seed, views_per_scene=args.views_per_scene,
-        width=args.image_width, height=args.image_height, settle_time_s=args.settle_time_s)
+    settings = dict(views_per_scene=args.views_per_scene, width=args.image_width,
+                    height=args.image_height, settle_time_s=args.settle_time_s)
+    if args.like_benchmark:
+        config = benchmark_like_config(args.num, args.seed, **settings)
+    else:
+        config = GenerationConfig(num_images=args.num, seed=args.seed, **settings)
     summary = generate_dataset(args.out, config, progress=not args.no_progress)
     print(f"wrote {summary['num_images']} images ({summary['num_scenes']} scenes) to {args.out} "
           f"in {summary['wall_time_s']:.1f} s: {summary['images_per_s']:.2f} images/s")
@@ -105,6 +114,17 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-threads", type=int, default=2)
     parser.add_argument("--flip-average", action="store_true",
                         help="average each frame's probabilities with its mirror's")
+    parser.add_argument("--bin-contents-prior", action="store_true",
+                        help="restrict each frame to the items its bin holds (per the sample's "
+                             "meta) and the background before the argmax, as the picker does")
+    parser.add_argument("--min-class-pixels", type=int, default=MIN_CLASS_PIXELS,
+                        help="a class with fewer ground-truth pixels is flagged and left out of "
+                             "the headline mean IU")
+    parser.add_argument("--min-class-scenes", type=int, default=MIN_CLASS_SCENES,
+                        help="a class occurring in fewer scenes is flagged likewise")
+    parser.add_argument("--bootstrap-resamples", type=int, default=NUM_RESAMPLES,
+                        help="resamples of the scenes for the 95 %% intervals")
+    parser.add_argument("--bootstrap-seed", type=int, default=0)
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -112,7 +132,12 @@ def run_eval(args: argparse.Namespace) -> int:
     """Prints the metrics table and optionally writes the JSON."""
     metrics = evaluate_checkpoint(args.data, args.checkpoint, args.split, args.max_images,
                                   args.num_threads, progress=not args.no_progress,
-                                  flip_average=args.flip_average)
+                                  flip_average=args.flip_average,
+                                  bin_contents_prior=args.bin_contents_prior,
+                                  min_class_pixels=args.min_class_pixels,
+                                  min_class_scenes=args.min_class_scenes,
+                                  num_resamples=args.bootstrap_resamples,
+                                  bootstrap_seed=args.bootstrap_seed)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(metrics, indent=1) + "\n")

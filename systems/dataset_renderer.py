@@ -36,7 +36,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.sensors import CameraInfo, RgbdSensor
+from pydrake.systems.sensors import CameraConfig, CameraInfo, RgbdSensor
 
 from shelfpick.models.items import ITEM_BODY_NAME
 from shelfpick.models.shelf import bin_inner_box_W
@@ -79,6 +79,14 @@ def random_render_engine_params(rng: np.random.Generator) -> RenderEngineVtkPara
     return RenderEngineVtkParams(lights=lights, default_clear_color=clear_color)
 
 
+def pick_render_engine_params() -> RenderEngineVtkParams:
+    """The VTK settings of the pick's world: the renderer's default light and the scenario
+    camera's default background (``systems/station.py`` builds its engine the same way)."""
+    params = RenderEngineVtkParams()
+    params.default_clear_color = CameraConfig().background.rgba[:3]
+    return params
+
+
 class SceneRenderer:
     """One settled scene and an RgbdSensor whose pose is set per view.
 
@@ -87,11 +95,14 @@ class SceneRenderer:
         contents: Bin name -> its catalog item names.
         drop_poses: Bin name -> the items' initial poses ``X_WItem``, in ``contents`` order.
         rng: The scene's random source; the lighting and clear color are drawn from it.
+        X_WShelf: The shelf's pose (``drop_poses`` are already in world).
+        pick_lighting: Light the scene with the renderer's default (the pick's world) instead of
+            random lights; then nothing is drawn from ``rng``.
 
     Attributes:
         config: The generation settings.
         contents: Bin name -> its catalog item names.
-        X_WShelf: The shelf's pose (identity).
+        X_WShelf: The shelf's pose.
         bin_boxes_W: Filled bin name -> its inner box in world.
         world: The world's plant, scene graph and item handles.
         plant: Its MultibodyPlant.
@@ -105,10 +116,11 @@ class SceneRenderer:
     """
 
     def __init__(self, config: GenerationConfig, contents: dict[str, list],
-                 drop_poses: dict[str, list], rng: np.random.Generator):
+                 drop_poses: dict[str, list], rng: np.random.Generator,
+                 X_WShelf: RigidTransform | None = None, pick_lighting: bool = False):
         self.config = config
         self.contents = contents
-        self.X_WShelf = RigidTransform()
+        self.X_WShelf = RigidTransform() if X_WShelf is None else X_WShelf
         self.bin_boxes_W = {name: bin_inner_box_W(name, self.X_WShelf) for name in contents}
         builder = DiagramBuilder()
         self.world = add_world(
@@ -116,7 +128,9 @@ class SceneRenderer:
             plant_config=MultibodyPlantConfig(time_step=config.time_step_s,
                                               discrete_contact_approximation="lagged"),
             renderer_name=RENDERER_NAME,
-            render_engine=MakeRenderEngineVtk(random_render_engine_params(rng)),
+            render_engine=MakeRenderEngineVtk(
+                pick_render_engine_params() if pick_lighting
+                else random_render_engine_params(rng)),
             X_WShelf=self.X_WShelf,
             placed_items={
                 bin_name: [PlacedItem(name, X_WItem) for name, X_WItem in
@@ -188,4 +202,10 @@ def _add_free_camera(builder: DiagramBuilder, scene_graph,
     return sensor, ColorRenderCamera(depth_core, False)
 
 
-__all__ = ["RENDERER_NAME", "SceneRenderer", "random_lights", "random_render_engine_params"]
+__all__ = [
+    "RENDERER_NAME",
+    "SceneRenderer",
+    "pick_render_engine_params",
+    "random_lights",
+    "random_render_engine_params",
+]

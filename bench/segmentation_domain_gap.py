@@ -1,0 +1,83 @@
+"""How much the segmenter loses on images rendered the way the pick renders them.
+
+A dataset drawn with ``shelfpick dataset --like-benchmark`` records per sample whether its color
+was rendered natively at the stored size (as the pick's 320x240 head camera renders it) or
+supersampled (as the training sets were), and whether it was lit as the pick's world is or by
+random lights. This script segments every sample once and reports pixel accuracy and mean IU per
+group, so the gap between the training renders and the pick's is a measured figure:
+
+    python bench/segmentation_domain_gap.py --data DIR [--checkpoint CKPT] [--json F]
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+from shelfpick.perception.dataset import read_color, read_dataset_meta, read_label, sample_stem
+from shelfpick.perception.seg_metrics import ConfusionMatrix
+from shelfpick.perception.segmenter import Segmenter
+from shelfpick.progress import Progress
+
+GROUPS = {
+    "supersampled, random lights": (False, False),
+    "supersampled, pick lighting": (False, True),
+    "native, random lights": (True, False),
+    "native, pick lighting (as the pick renders)": (True, True),
+}
+
+
+def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: bool) -> dict:
+    """Segments every sample of ``data_dir`` and returns the measures per render group."""
+    header = read_dataset_meta(data_dir)
+    num = int(header["num_samples"])
+    segmenter = Segmenter(checkpoint, num_threads=num_threads)
+    matrices = {name: ConfusionMatrix(segmenter.num_classes) for name in GROUPS}
+    counts = dict.fromkeys(GROUPS, 0)
+    by_key = {key: name for name, key in GROUPS.items()}
+    with Progress(num, "domain gap", unit="images", enabled=progress) as bar:
+        for index in range(num):
+            meta = json.loads((data_dir / f"{sample_stem(index)}_meta.json").read_text())
+            if "native_color" not in meta:
+                raise ValueError(
+                    f"sample {index} of {data_dir} does not record how it was rendered: "
+                    "render the dataset with `shelfpick dataset --like-benchmark`")
+            name = by_key[(bool(meta["native_color"]), bool(meta["pick_lighting"]))]
+            matrices[name].update(read_label(data_dir, index),
+                                  segmenter.predict_labels(read_color(data_dir, index)))
+            counts[name] += 1
+            bar.set(index + 1)
+    pooled = ConfusionMatrix(segmenter.num_classes)
+    pooled.matrix = sum(m.matrix for m in matrices.values())
+    groups = {
+        name: {"images": counts[name],
+               "pixel_accuracy": matrices[name].pixel_accuracy() if counts[name] else None,
+               "mean_iu": matrices[name].mean_iu() if counts[name] else None}
+        for name in GROUPS
+    }
+    return {"data": str(data_dir), "checkpoint": str(segmenter.checkpoint_path),
+            "groups": groups, "all": {"images": num, "pixel_accuracy": pooled.pixel_accuracy(),
+                                      "mean_iu": pooled.mean_iu()}}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", required=True, type=Path)
+    parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--num-threads", type=int, default=2)
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args()
+    result = measure(args.data, args.checkpoint, args.num_threads, not args.no_progress)
+    print(f"checkpoint {result['checkpoint']}, data {result['data']}")
+    print(f"{'render':<46} {'images':>6} {'pixel acc':>9} {'mean IU':>8}")
+    for name, row in [*result["groups"].items(), ("all", result["all"])]:
+        acc = "-" if row["pixel_accuracy"] is None else f"{row['pixel_accuracy']:.4f}"
+        miu = "-" if row["mean_iu"] is None else f"{row['mean_iu']:.4f}"
+        print(f"{name:<46} {row['images']:>6} {acc:>9} {miu:>8}")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
