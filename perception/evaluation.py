@@ -8,7 +8,7 @@ the definitions of :mod:`~shelfpick.perception.seg_metrics`; :mod:`~.seg_bootstr
 bootstrap interval over scenes and flags the classes with too little support.
 
 With ``bin_contents_prior`` each frame's probabilities are first restricted to the items its
-meta says the viewed bin holds and the background
+meta says the shelf holds (every bin's: a view sees the neighbouring bins too) and the background
 (:func:`~shelfpick.perception.label_prior.restrict_to_labels`), as the picker does with the
 order's list of the bin's contents.
 """
@@ -40,10 +40,14 @@ from shelfpick.progress import Progress
 
 
 def sample_allowed_labels(meta: dict, names: list[str], sample: str = "sample") -> list[int]:
-    """Returns the label ids a sample's frame may show besides the background.
+    """Returns the label ids a sample's frame may show besides the background: every item of its
+    scene.
 
-    The viewed bin's items (``bin_contents[bin]``) when the meta records them; otherwise every
-    item of the scene (``item_labels``, ``item_names``, or all of ``bin_contents``).
+    A task file lists every bin's contents, and a view into one bin also sees its neighbours, so
+    the frame is restricted to the shelf's items, not to the viewed bin's: restricting a whole
+    frame to one bin's items turns every neighbour's pixels into a wrong label (the picker may
+    restrict to the target bin because its map only holds that bin). Read from ``bin_contents``
+    (all bins), else ``item_labels``, else ``item_names``.
 
     Args:
         meta: The per-sample dictionary (``NNNNNN_meta.json``).
@@ -55,24 +59,20 @@ def sample_allowed_labels(meta: dict, names: list[str], sample: str = "sample") 
             one of ``names``.
     """
     contents = meta.get("bin_contents")
-    viewed = meta.get("bin")
-    if isinstance(contents, dict) and viewed in contents:
-        item_names = list(contents[viewed])
+    if isinstance(contents, dict):
+        item_names = [name for items in contents.values() for name in items]
     elif meta.get("item_labels") is not None:
-        return [int(label) for label in meta["item_labels"]]
+        return sorted({int(label) for label in meta["item_labels"]})
     elif meta.get("item_names") is not None:
         item_names = list(meta["item_names"])
-    elif isinstance(contents, dict):
-        item_names = [name for items in contents.values() for name in items]
     else:
         raise ValueError(
-            f"{sample}: its meta records neither the viewed bin's contents (bin, bin_contents) "
-            "nor the scene's items (item_labels, item_names), so --bin-contents-prior cannot "
-            "apply")
+            f"{sample}: its meta records neither the shelf's contents (bin_contents) nor the "
+            "scene's items (item_labels, item_names), so --bin-contents-prior cannot apply")
     unknown = [name for name in item_names if name not in names]
     if unknown:
         raise ValueError(f"{sample}: items {unknown} are not among the dataset's label names")
-    return [names.index(name) for name in item_names]
+    return sorted({names.index(name) for name in item_names})
 
 
 def scene_confusion_matrices(data_dir: str | Path, indices: list[int], segmenter,
@@ -85,7 +85,7 @@ def scene_confusion_matrices(data_dir: str | Path, indices: list[int], segmenter
         indices: Sample indices.
         segmenter: Anything with ``num_classes`` and ``predict(rgb) -> (H, W, N)``.
         names: Class names indexed by label id.
-        bin_contents_prior: Restrict each frame to its bin's contents before the argmax.
+        bin_contents_prior: Restrict each frame to its scene's items before the argmax.
         bar: Progress to advance by one per image.
 
     Returns:
@@ -142,7 +142,7 @@ def evaluate_checkpoint(
         num_threads: torch intra-op threads.
         progress: Show progress (a bar on a terminal, a line every few seconds in a log).
         flip_average: Average each frame's probabilities with its mirror's.
-        bin_contents_prior: Restrict each frame to its bin's items and the background.
+        bin_contents_prior: Restrict each frame to its scene's items and the background.
         min_class_pixels: Ground-truth pixels a class needs to count in the headline mean IU.
         min_class_scenes: Scenes a class must occur in to count in the headline mean IU.
         num_resamples: Bootstrap resamples of the scenes.

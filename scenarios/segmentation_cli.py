@@ -115,8 +115,10 @@ def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--flip-average", action="store_true",
                         help="average each frame's probabilities with its mirror's")
     parser.add_argument("--bin-contents-prior", action="store_true",
-                        help="restrict each frame to the items its bin holds (per the sample's "
-                             "meta) and the background before the argmax, as the picker does")
+                        help="restrict each frame to the items the shelf holds (every bin's "
+                             "contents, per the sample's meta: a view sees neighbouring bins "
+                             "too) and the background before the argmax, as a task file lets "
+                             "the picker do")
     parser.add_argument("--min-class-pixels", type=int, default=MIN_CLASS_PIXELS,
                         help="a class with fewer ground-truth pixels is flagged and left out of "
                              "the headline mean IU")

@@ -101,11 +101,11 @@ def _confuses_class_2_with_class_1(rgb: np.ndarray) -> np.ndarray:
     return probabilities
 
 
-def test_bin_contents_prior_changes_a_prediction_of_a_label_the_bin_does_not_hold(
+def test_bin_contents_prior_changes_a_prediction_of_a_label_the_shelf_does_not_hold(
         tmp_path, stub_segmenter, monkeypatch):
     monkeypatch.setattr(StubSegmenter, "rule", staticmethod(_confuses_class_2_with_class_1))
     _write_bin_dataset(tmp_path / "bins", {"bin": "bin_A", "bin_contents": {
-        "bin_A": ["class_2"], "bin_B": ["class_1"]}})
+        "bin_A": ["class_2"], "bin_B": ["class_3"]}})
     plain = evaluate_checkpoint(tmp_path / "bins", split="all", min_class_scenes=1,
                                 num_resamples=20)
     prior = evaluate_checkpoint(tmp_path / "bins", split="all", min_class_scenes=1,
@@ -124,14 +124,14 @@ def test_bin_contents_prior_without_recorded_contents_names_the_sample(tmp_path,
         evaluate_checkpoint(tmp_path / "bare", split="all", bin_contents_prior=True)
 
 
-def test_sample_allowed_labels_falls_back_to_the_scene_items():
+def test_sample_allowed_labels_are_every_bins_items_a_view_can_see():
     names = ["__background__", "a", "b", "c"]
-    viewed = {"bin": "bin_B", "bin_contents": {"bin_A": ["a"], "bin_B": ["b", "c"]},
-              "item_labels": [1, 2, 3]}
-    assert sample_allowed_labels(viewed, names) == [2, 3]
-    assert sample_allowed_labels({"bin": "bin_C", "item_labels": [1, 3]}, names) == [1, 3]
+    # The view into bin_B also sees bin_A's item: it stays allowed.
+    viewed = {"bin": "bin_B", "bin_contents": {"bin_A": ["a"], "bin_B": ["b"]},
+              "item_labels": [1, 2]}
+    assert sample_allowed_labels(viewed, names) == [1, 2]
+    assert sample_allowed_labels({"bin": "bin_C", "item_labels": [3, 1]}, names) == [1, 3]
     assert sample_allowed_labels({"item_names": ["c"]}, names) == [3]
-    assert sample_allowed_labels({"bin": "bin_C", "bin_contents": {"bin_A": ["a"]}}, names) == [1]
     with pytest.raises(ValueError, match="sample 7.*neither"):
         sample_allowed_labels({"bin": "bin_A"}, names, "sample 7")
     with pytest.raises(ValueError, match="'zebra'"):
