@@ -6,14 +6,21 @@ supersampled (as the training sets were), and whether it was lit as the pick's w
 random lights. This script segments every sample once and reports pixel accuracy and mean IU per
 group, so the gap between the training renders and the pick's is a measured figure:
 
-    python bench/segmentation_domain_gap.py --data DIR [--checkpoint CKPT] [--json F]
+    python bench/segmentation_domain_gap.py --data DIR [--split all|val|train] [--checkpoint CKPT]
+        [--json F]
 """
 
 import argparse
 import json
 from pathlib import Path
 
-from shelfpick.perception.dataset import read_color, read_dataset_meta, read_label, sample_stem
+from shelfpick.perception.dataset import (
+    read_color,
+    read_dataset_meta,
+    read_label,
+    sample_stem,
+    split_indices,
+)
 from shelfpick.perception.seg_metrics import ConfusionMatrix
 from shelfpick.perception.segmenter import Segmenter
 from shelfpick.progress import Progress
@@ -26,16 +33,20 @@ GROUPS = {
 }
 
 
-def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: bool) -> dict:
-    """Segments every sample of ``data_dir`` and returns the measures per render group."""
-    header = read_dataset_meta(data_dir)
-    num = int(header["num_samples"])
+def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: bool,
+            split: str = "all") -> dict:
+    """Segments every sample of ``data_dir``'s ``split`` and returns the measures per render
+    group."""
+    indices = split_indices(read_dataset_meta(data_dir), split)
+    if not indices:
+        raise ValueError(f"split {split!r} of {data_dir} is empty")
+    num = len(indices)
     segmenter = Segmenter(checkpoint, num_threads=num_threads)
     matrices = {name: ConfusionMatrix(segmenter.num_classes) for name in GROUPS}
     counts = dict.fromkeys(GROUPS, 0)
     by_key = {key: name for name, key in GROUPS.items()}
     with Progress(num, "domain gap", unit="images", enabled=progress) as bar:
-        for index in range(num):
+        for count, index in enumerate(indices, start=1):
             meta = json.loads((data_dir / f"{sample_stem(index)}_meta.json").read_text())
             if "native_color" not in meta:
                 raise ValueError(
@@ -45,7 +56,7 @@ def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: 
             matrices[name].update(read_label(data_dir, index),
                                   segmenter.predict_labels(read_color(data_dir, index)))
             counts[name] += 1
-            bar.set(index + 1)
+            bar.set(count)
     pooled = ConfusionMatrix(segmenter.num_classes)
     pooled.matrix = sum(m.matrix for m in matrices.values())
     groups = {
@@ -54,7 +65,7 @@ def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: 
                "mean_iu": matrices[name].mean_iu() if counts[name] else None}
         for name in GROUPS
     }
-    return {"data": str(data_dir), "checkpoint": str(segmenter.checkpoint_path),
+    return {"data": str(data_dir), "split": split, "checkpoint": str(segmenter.checkpoint_path),
             "groups": groups, "all": {"images": num, "pixel_accuracy": pooled.pixel_accuracy(),
                                       "mean_iu": pooled.mean_iu()}}
 
@@ -62,13 +73,15 @@ def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True, type=Path)
+    parser.add_argument("--split", default="all", choices=("all", "train", "val"))
     parser.add_argument("--checkpoint", default=None)
     parser.add_argument("--num-threads", type=int, default=2)
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
-    result = measure(args.data, args.checkpoint, args.num_threads, not args.no_progress)
-    print(f"checkpoint {result['checkpoint']}, data {result['data']}")
+    result = measure(args.data, args.checkpoint, args.num_threads, not args.no_progress,
+                     args.split)
+    print(f"checkpoint {result['checkpoint']}, data {result['data']} ({args.split})")
     print(f"{'render':<46} {'images':>6} {'pixel acc':>9} {'mean IU':>8}")
     for name, row in [*result["groups"].items(), ("all", result["all"])]:
         acc = "-" if row["pixel_accuracy"] is None else f"{row['pixel_accuracy']:.4f}"
