@@ -78,9 +78,12 @@ def place_verdict(
     into the tote (``grip_fit_target``) vouches for what lies there, unless the segmenter gives
     most of it (more than ``max_other_fraction`` of the object's pixels) one other item's label.
     An item the map saw lying on the target before the grasp (``rode_along_label``) that the
-    segmenter sees in the tote too (``min_pixels`` of it) rode along: not a clean place. (Labels
-    of items that lay elsewhere are not taken for one: the segmenter calls parts of the target
-    in the tote other items often enough.)
+    segmenter sees in the tote too (``min_pixels`` of it) rode along: not a clean place. Another
+    item's label seen on most of what lies there (more than ``max_other_fraction`` of the object's
+    pixels, and more than the target's) means that item came along too, wherever it lay. (A
+    smaller share of another label is not taken for one: the segmenter calls parts of the target
+    in the tote other items often enough.) The record's ``rode_along_label`` then names the item
+    that rode along.
 
     Args:
         pixels_in_tote: (object pixels, target pixels, the other label seen most, its pixels) as
@@ -110,6 +113,14 @@ def place_verdict(
         return False, (
             f"the head camera sees {other_pixels} pixels labelled item {other_label} inside the "
             f"tote ({target_pixels} the target): the item that lay on the target rode along"
+        ), record
+    if (target_pixels >= min_pixels and other_pixels >= min_pixels
+            and other_pixels > max(max_other_fraction * object_pixels, target_pixels)):
+        record["rode_along"] = True
+        record["rode_along_label"] = other_label
+        return False, (
+            f"the head camera sees {other_pixels} of the {object_pixels} pixels inside the tote "
+            f"labelled item {other_label} ({target_pixels} the target): another item rode along"
         ), record
     if object_pixels >= min_pixels and target_pixels >= min_pixels:
         return True, "", record

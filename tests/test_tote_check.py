@@ -128,6 +128,22 @@ def test_an_item_seen_lying_on_the_target_and_then_in_the_tote_rode_along():
     assert place_verdict([2659.0, 1703.0, 29.0, 39.0], 40, rode_along_label=29)[0]
 
 
+
+def test_another_items_label_on_most_of_what_lies_in_the_tote_rode_along_too():
+    # The glue sticks in the tote under the tissue box that came with them (benchmark scene_012
+    # with the fine-tuned FCN): 116 pixels the target, 1827 of 2149 the tissue box (label 22).
+    # The map had seen nothing lying on the target, so only the share tells.
+    placed, detail, record = place_verdict([2149.0, 116.0, 22.0, 1827.0], 40)
+    assert not placed and record["rode_along"] and record["rode_along_label"] == 22
+    assert "1827 of the 2149 pixels" in detail and "another item rode along" in detail
+    # The largest clean share in every committed sweep: 476 of 1185 pixels another label's
+    # (benchmark scene_001): still a clean place.
+    assert place_verdict([1185.0, 581.0, 5.0, 476.0], 40)[0]
+    # Most of the pixels another label's, but the target seen more: not a sign either.
+    assert place_verdict([2000.0, 1001.0, 5.0, 999.0], 40, max_other_fraction=0.4)[0]
+    # The fraction is the config's.
+    assert not place_verdict([1185.0, 581.0, 5.0, 600.0], 40, max_other_fraction=0.5)[0]
+
 def test_the_system_counts_its_inputs_frame():
     dut = ToteCheckSystem(INTRINSICS, TARGET, PLACE)
     context = dut.CreateDefaultContext()
