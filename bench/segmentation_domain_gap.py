@@ -18,7 +18,7 @@ from shelfpick.perception.dataset import (
     read_color,
     read_dataset_meta,
     read_label,
-    sample_stem,
+    read_sample_meta,
     split_indices,
 )
 from shelfpick.perception.seg_metrics import ConfusionMatrix
@@ -47,7 +47,7 @@ def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: 
     by_key = {key: name for name, key in GROUPS.items()}
     with Progress(num, "domain gap", unit="images", enabled=progress) as bar:
         for count, index in enumerate(indices, start=1):
-            meta = json.loads((data_dir / f"{sample_stem(index)}_meta.json").read_text())
+            meta = read_sample_meta(data_dir, index)
             if "native_color" not in meta:
                 raise ValueError(
                     f"sample {index} of {data_dir} does not record how it was rendered: "
