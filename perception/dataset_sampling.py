@@ -7,7 +7,8 @@ and its index); this module holds no Drake world.
 * Contents (:func:`sample_scene_contents`): ``bins_per_scene`` distinct bins, drawn mostly from
   the robot's rows G-L (waist/chest height) and some from D-F (``robot_row_probability``), each
   holding ``items_per_bin`` distinct items drawn from the 39 (no item twice in a scene). The shelf
-  stands at ``X_WShelf`` = identity: picking face toward +x.
+  stands at ``X_WShelf`` = identity, picking face toward +x, unless the world draws below
+  displace it.
 * Drop poses (:func:`sample_scene`): non-overlapping, a few cm above the bin floor
   (``sample_drop_poses``); the renderer drops the items to rest from there.
 * Views (:func:`sample_view_X_WC`): the head camera stands ``standoff_m`` (~0.7 m) in front of the
