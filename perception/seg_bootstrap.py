@@ -25,6 +25,7 @@ import numbers
 
 import numpy as np
 
+from shelfpick.perception.seg_metrics import per_class_iu
 from shelfpick.perception.seg_metrics import pixel_accuracy as pooled_pixel_accuracy
 
 # Stored images are 320x240 (76,800 px) and items at picking range are 20-60 px wide, i.e. about
@@ -98,16 +99,6 @@ def stack_scene_matrices(scene_matrices) -> np.ndarray:
     return stacked.astype(np.int64)
 
 
-def batched_per_class_iu(matrices: np.ndarray) -> np.ndarray:
-    """Returns the (..., n) IU of every (..., n, n) matrix, NaN where a class's union is empty."""
-    matrices = np.asarray(matrices, dtype=np.float64)
-    intersection = np.diagonal(matrices, axis1=-2, axis2=-1)
-    union = matrices.sum(axis=-1) + matrices.sum(axis=-2) - intersection
-    iu = np.full(union.shape, np.nan)
-    np.divide(intersection, union, out=iu, where=union > 0)
-    return iu
-
-
 def _class_mask(gt_pixels, scenes, min_class_pixels: int, min_class_scenes: int) -> np.ndarray:
     return (gt_pixels >= min_class_pixels) & (scenes >= min_class_scenes)
 
@@ -133,7 +124,7 @@ def _measures(matrices: np.ndarray, scenes: np.ndarray, min_class_pixels: int,
     correct = np.trace(matrices, axis1=-2, axis2=-1)
     accuracy = np.full(total.shape, np.nan)
     np.divide(correct, total, out=accuracy, where=total > 0)
-    iu = batched_per_class_iu(matrices)
+    iu = per_class_iu(matrices)
     counted = _class_mask(matrices.sum(axis=-1), scenes, min_class_pixels, min_class_scenes)
     return {
         "pixel_accuracy": accuracy,
@@ -207,7 +198,7 @@ def class_records(pooled: np.ndarray, scenes: np.ndarray, label_names, min_class
     (union non-empty: counted in ``mean_iu_all_present``), ``too_few`` (below either threshold,
     so not counted in the headline mean IU) and ``reason`` (why it is flagged, or "").
     """
-    iu = batched_per_class_iu(pooled)
+    iu = per_class_iu(pooled)
     gt_pixels = pooled.sum(axis=1)
     predicted = pooled.sum(axis=0)
     records = []
@@ -292,7 +283,7 @@ def summarize_scene_matrices(scene_matrices, label_names, min_class_pixels: int 
 
 
 __all__ = [
-    "CONFIDENCE", "MIN_CLASS_PIXELS", "MIN_CLASS_SCENES", "NUM_RESAMPLES", "batched_per_class_iu",
+    "CONFIDENCE", "MIN_CLASS_PIXELS", "MIN_CLASS_SCENES", "NUM_RESAMPLES",
     "bootstrap_over_scenes", "check_count", "check_summary_settings", "class_records",
     "stack_scene_matrices", "summarize_scene_matrices",
 ]

@@ -106,13 +106,18 @@ def pixel_accuracy(confusion: np.ndarray) -> float:
 
 
 def per_class_iu(confusion: np.ndarray) -> np.ndarray:
-    """Returns the (n,) IU per class, NaN where the class neither occurs nor is predicted."""
-    confusion = _check_matrix(confusion)
-    intersection = np.diag(confusion)
-    union = confusion.sum(axis=1) + confusion.sum(axis=0) - intersection
-    iu = np.full(confusion.shape[0], np.nan)
-    present = union > 0
-    iu[present] = intersection[present] / union[present]
+    """Returns the (n,) IU per class, NaN where the class neither occurs nor is predicted.
+
+    A stack of matrices (..., n, n) gives the (..., n) IU of each (the bootstrap's resamples).
+    """
+    confusion = np.asarray(confusion)
+    if confusion.ndim < 2 or confusion.shape[-1] != confusion.shape[-2]:
+        raise ValueError(f"confusion matrix must be square (n, n), got shape {confusion.shape}")
+    confusion = confusion.astype(np.float64)
+    intersection = np.diagonal(confusion, axis1=-2, axis2=-1)
+    union = confusion.sum(axis=-1) + confusion.sum(axis=-2) - intersection
+    iu = np.full(union.shape, np.nan)
+    np.divide(intersection, union, out=iu, where=union > 0)
     return iu
 
 
