@@ -14,14 +14,12 @@ import argparse
 import json
 from pathlib import Path
 
-from shelfpick.perception.dataset import (
-    read_color,
-    read_dataset_meta,
-    read_label,
-    read_sample_meta,
-    split_indices,
-)
-from shelfpick.perception.seg_metrics import ConfusionMatrix
+import numpy as np
+
+from shelfpick.models.catalog import label_names
+from shelfpick.perception.dataset import read_dataset_meta, read_sample_meta, split_indices
+from shelfpick.perception.evaluation import scene_confusion_matrices
+from shelfpick.perception.seg_metrics import mean_iu, pixel_accuracy
 from shelfpick.perception.segmenter import Segmenter
 from shelfpick.progress import Progress
 
@@ -37,37 +35,36 @@ def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: 
             split: str = "all") -> dict:
     """Segments every sample of ``data_dir``'s ``split`` and returns the measures per render
     group."""
-    indices = split_indices(read_dataset_meta(data_dir), split)
+    header = read_dataset_meta(data_dir)
+    indices = split_indices(header, split)
     if not indices:
         raise ValueError(f"split {split!r} of {data_dir} is empty")
-    num = len(indices)
-    segmenter = Segmenter(checkpoint, num_threads=num_threads)
-    matrices = {name: ConfusionMatrix(segmenter.num_classes) for name in GROUPS}
-    counts = dict.fromkeys(GROUPS, 0)
     by_key = {key: name for name, key in GROUPS.items()}
-    with Progress(num, "domain gap", unit="images", enabled=progress) as bar:
-        for count, index in enumerate(indices, start=1):
-            meta = read_sample_meta(data_dir, index)
-            if "native_color" not in meta:
-                raise ValueError(
-                    f"sample {index} of {data_dir} does not record how it was rendered: "
-                    "render the dataset with `shelfpick dataset --like-benchmark`")
-            name = by_key[(bool(meta["native_color"]), bool(meta["pick_lighting"]))]
-            matrices[name].update(read_label(data_dir, index),
-                                  segmenter.predict_labels(read_color(data_dir, index)))
-            counts[name] += 1
-            bar.set(count)
-    pooled = ConfusionMatrix(segmenter.num_classes)
-    pooled.matrix = sum(m.matrix for m in matrices.values())
-    groups = {
-        name: {"images": counts[name],
-               "pixel_accuracy": matrices[name].pixel_accuracy() if counts[name] else None,
-               "mean_iu": matrices[name].mean_iu() if counts[name] else None}
-        for name in GROUPS
-    }
+    grouped = {name: [] for name in GROUPS}
+    for index in indices:
+        meta = read_sample_meta(data_dir, index)
+        if "native_color" not in meta:
+            raise ValueError(
+                f"sample {index} of {data_dir} does not record how it was rendered: "
+                "render the dataset with `shelfpick dataset --like-benchmark`")
+        grouped[by_key[(bool(meta["native_color"]), bool(meta["pick_lighting"]))]].append(index)
+    segmenter = Segmenter(checkpoint, num_threads=num_threads)
+    names = list(header.get("label_names") or label_names())
+    matrices = {}
+    with Progress(len(indices), "domain gap", unit="images", enabled=progress) as bar:
+        for name, group in grouped.items():
+            scenes = scene_confusion_matrices(data_dir, group, segmenter, names, bar=bar)
+            matrices[name] = sum((m.matrix for m in scenes.values()),
+                                 np.zeros((segmenter.num_classes,) * 2, dtype=np.int64))
+
+    def row(images: int, matrix: np.ndarray) -> dict:
+        return {"images": images,
+                "pixel_accuracy": pixel_accuracy(matrix) if images else None,
+                "mean_iu": mean_iu(matrix) if images else None}
+
     return {"data": str(data_dir), "split": split, "checkpoint": str(segmenter.checkpoint_path),
-            "groups": groups, "all": {"images": num, "pixel_accuracy": pooled.pixel_accuracy(),
-                                      "mean_iu": pooled.mean_iu()}}
+            "groups": {name: row(len(grouped[name]), matrices[name]) for name in GROUPS},
+            "all": row(len(indices), sum(matrices.values()))}
 
 
 def main() -> int:
