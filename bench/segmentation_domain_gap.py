@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shelfpick.models.catalog import label_names
 from shelfpick.perception.dataset import read_dataset_meta, read_sample_meta, split_indices
-from shelfpick.perception.evaluation import scene_confusion_matrices
+from shelfpick.perception.evaluation import class_names, scene_confusion_matrices
 from shelfpick.perception.seg_metrics import mean_iu, pixel_accuracy
 from shelfpick.perception.segmenter import Segmenter
 from shelfpick.progress import Progress
@@ -49,7 +48,7 @@ def measure(data_dir: Path, checkpoint: str | None, num_threads: int, progress: 
                 "render the dataset with `shelfpick dataset --like-benchmark`")
         grouped[by_key[(bool(meta["native_color"]), bool(meta["pick_lighting"]))]].append(index)
     segmenter = Segmenter(checkpoint, num_threads=num_threads)
-    names = list(header.get("label_names") or label_names())
+    names = class_names(header, segmenter.num_classes)
     matrices = {}
     with Progress(len(indices), "domain gap", unit="images", enabled=progress) as bar:
         for name, group in grouped.items():

@@ -112,7 +112,9 @@ def scene_confusion_matrices(data_dir: str | Path, indices: list[int], segmenter
     return dict(sorted(matrices.items()))
 
 
-def _class_names(header: dict, num_classes: int) -> list[str]:
+def class_names(header: dict, num_classes: int) -> list[str]:
+    """The dataset header's class names (the catalog's when it has none), one per network
+    class."""
     names = list(header.get("label_names") or label_names())[:num_classes]
     # A dataset naming fewer classes than the network predicts still gets a row for each.
     return names + [f"class_{k}" for k in range(len(names), num_classes)]
@@ -166,7 +168,7 @@ def evaluate_checkpoint(
     if not indices:
         raise ValueError(f"split {split!r} of {data_dir} is empty")
     segmenter = Segmenter(checkpoint, num_threads=num_threads, flip_average=flip_average)
-    names = _class_names(header, segmenter.num_classes)
+    names = class_names(header, segmenter.num_classes)
     with Progress(len(indices), f"eval {split}", unit="images", enabled=progress) as bar:
         matrices = scene_confusion_matrices(data_dir, indices, segmenter, names,
                                             bin_contents_prior, bar)
