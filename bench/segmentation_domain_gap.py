@@ -12,6 +12,7 @@ group, so the gap between the training renders and the pick's is a measured figu
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -75,8 +76,12 @@ def main() -> int:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
-    result = measure(args.data, args.checkpoint, args.num_threads, not args.no_progress,
-                     args.split)
+    try:
+        result = measure(args.data, args.checkpoint, args.num_threads, not args.no_progress,
+                         args.split)
+    except (ValueError, FileNotFoundError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     print(f"checkpoint {result['checkpoint']}, data {result['data']} ({args.split})")
     print(f"{'render':<46} {'images':>6} {'pixel acc':>9} {'mean IU':>8}")
     for name, row in [*result["groups"].items(), ("all", result["all"])]:
