@@ -53,6 +53,7 @@ from shelfpick.planning.grasp_layout import (
     BinFrame,
     GraspCandidatesConfig,
     TargetBox,
+    between_pads_voxels,
     clear_way_in,
     entry_points,
     extent_along,
@@ -331,6 +332,8 @@ def grasp_candidates(
             refused = f"{blocked} voxels of another item in the open hand's way at the grasp"
         if not refused and decision is not None:
             refused = _too_little_contact(box, decision, config)
+        if not refused and decision is not None:
+            refused = other_item_between_pads(obstacles, box, decision, config)
         for arm, arm_penalty in ((near_arm, 0.0), (far_arm, config.other_arm_penalty)):
             arm_decision = None if decision is None else dataclasses.replace(decision, arm=arm)
             candidates.append(GraspCandidate(
@@ -355,6 +358,19 @@ def _too_little_contact(box: TargetBox, decision: GraspDecision,
     return ""
 
 
+def other_item_between_pads(obstacles_W: np.ndarray, box: TargetBox, decision: GraspDecision,
+                             config: GraspCandidatesConfig) -> str:
+    """Why the pads of ``decision`` would close on another item besides ``box`` ("" when they
+    would not): more than ``config.max_between_pads_voxels`` of ``obstacles_W`` between them
+    (:func:`~shelfpick.planning.grasp_layout.between_pads_voxels`)."""
+    count = between_pads_voxels(obstacles_W, decision.X_WToolGrasp, decision.finger_open_m, box,
+                                config.between_pads_margin_m)
+    if count > config.max_between_pads_voxels:
+        return (f"{count} voxels of another item between the pads, off the target: the fingers "
+                f"would close on it too")
+    return ""
+
+
 def box_from_points(points_W: np.ndarray, X_WBin: RigidTransform) -> TargetBox:
     """The bounding box of voxel centers in the bin's axes (the segment's box, when no fitted
     model is available)."""
@@ -373,4 +389,5 @@ __all__ = [
     "box_from_points",
     "grasp_candidates",
     "horizontal_axes_Bin",
+    "other_item_between_pads",
 ]

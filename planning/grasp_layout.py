@@ -85,6 +85,12 @@ class GraspCandidatesConfig:
             closing axis (each angle, 0 to 60), the wrist toward the opening: the wrist then
             stands lower, so the pinch fits under a lower ceiling (empty: upright only).
         tilted_top_penalty: Score lost by a tilted top pinch per degree of its tilt.
+        max_between_pads_voxels: More of another item's voxels than this between the open pads
+            at the grasp, off the target (:func:`between_pads_voxels`), refuse the candidate:
+            the pads would close on that item too (an item lying on the target is hundreds).
+        between_pads_margin_m: ...counted outside the target's box grown by this much.
+        fallback_max_miss_m: With a fitted model, the segment's fallback grasp is refused when
+            its tool lies farther than this outside the model's box.
     """
 
     max_front_yaw_deg: float = 50.0
@@ -105,6 +111,9 @@ class GraspCandidatesConfig:
     min_pad_contact_m: float = 0.005
     top_tilts_deg: list[float] = dataclasses.field(default_factory=lambda: [30.0, 45.0])
     tilted_top_penalty: float = 0.0005
+    max_between_pads_voxels: int = 20
+    between_pads_margin_m: float = 0.01
+    fallback_max_miss_m: float = 0.02
 
     def validate(self, prefix: str = "GraspCandidatesConfig") -> None:
         """Raises ValueError naming the first bad field and its value."""
@@ -236,6 +245,32 @@ def blocked_voxels(
             & (along_z < -FINGER_LENGTH_M / 2)
             & (along_z >= -FINGER_LENGTH_M / 2 - PALM_SIZE_M[2]))
     return int(np.count_nonzero((fingers | palm).any(axis=0)))
+
+
+def between_pads_voxels(
+    obstacles_W: np.ndarray, X_WTool: RigidTransform, opening_m: float, box: TargetBox,
+    margin_m: float,
+) -> int:
+    """Other items' voxels that the closing pads would take along with the target: between the
+    open pads at the grasp (over the pads' width and length), outside the target's box grown by
+    ``margin_m`` (its own border voxels that the FCN labels otherwise lie within that margin).
+
+    An item lying on a flat target, or leaning on its side in the fingers' span, is not in the
+    open hand's way (:func:`blocked_voxels`), yet the pads close on it first, and the grip holds
+    it instead of, or beside, the target.
+    """
+    obstacles_W = np.asarray(obstacles_W, dtype=float).reshape(-1, 3)
+    if len(obstacles_W) == 0:
+        return 0
+    local = X_WTool.inverse().multiply(obstacles_W.T).T
+    between = ((np.abs(local[:, 0]) <= FINGER_PAD_WIDTH_M / 2)
+               & (np.abs(local[:, 1]) < opening_m)
+               & (np.abs(local[:, 2]) <= FINGER_LENGTH_M / 2))
+    in_item = np.all(
+        np.abs(box.X_WItem.inverse().multiply(obstacles_W[between].T).T)
+        <= np.asarray(box.size_m, dtype=float) / 2 + margin_m, axis=1,
+    )
+    return int(np.count_nonzero(~in_item))
 
 
 def held_box_Tool(

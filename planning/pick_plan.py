@@ -31,6 +31,7 @@ from shelfpick.planning.grasp_candidates import (
     TargetBox,
     box_from_points,
     grasp_candidates,
+    other_item_between_pads,
 )
 from shelfpick.planning.path_check import path_clearance
 from shelfpick.planning.reach import (
@@ -142,14 +143,65 @@ def plan_pick(
         for candidate in laid_out:
             candidate.name = prefix + candidate.name
             candidate.from_model = not prefix
+        if prefix and target_box is not None:
+            _refuse_off_fitted_item(laid_out, target_box, obstacle_points_W, candidates_config)
         candidates += laid_out
         plan = attempt.first_feasible(laid_out, budget)
         if plan is not None:
             plan.candidates = candidates
             return plan
-    return _segment_fallback(attempt, candidates, lambda: decide_grasp(
+    miss_m = (candidates_config or GraspCandidatesConfig()).fallback_max_miss_m
+    return _segment_fallback(attempt, candidates, lambda: check_grasp_on_fitted_item(decide_grasp(
         target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
-    ))
+    ), target_box, miss_m))
+
+
+def _refuse_off_fitted_item(
+    candidates: list[GraspCandidate], target_box: TargetBox, obstacle_points_W: np.ndarray | None,
+    config: GraspCandidatesConfig | None,
+) -> None:
+    """Refuses the segment box's candidates that would grip something besides the fitted item:
+    the box spans whatever the segment's voxels cover (an item the target lies on, one lying on
+    it), so its pinches are checked against the fitted model, as the model's own are."""
+    config = config or GraspCandidatesConfig()
+    obstacles_W = np.zeros((0, 3)) if obstacle_points_W is None else obstacle_points_W
+    for candidate in candidates:
+        if candidate.refused or candidate.decision is None:
+            continue
+        try:
+            check_grasp_on_fitted_item(candidate.decision, target_box, config.fallback_max_miss_m)
+        except GraspDecisionError as error:
+            candidate.refused = str(error)
+            continue
+        candidate.refused = other_item_between_pads(obstacles_W, target_box, candidate.decision,
+                                                    config)
+
+
+def check_grasp_on_fitted_item(decision: GraspDecision, target_box: TargetBox | None,
+                    max_miss_m: float) -> GraspDecision:
+    """``decision``, when its tool lies on the fitted model (or there is none).
+
+    The fallback pinches the segment's voxels, which the map fills down to the floor under the
+    target's shell: with the target lying on another item, its tool lands in that item, and the
+    grip carries the wrong one off the shelf. Every grasp on the fitted model was refused or
+    infeasible by then, so a fallback off it is refused too.
+
+    Raises:
+        GraspDecisionError: naming how far outside the fitted model the tool lies.
+    """
+    if target_box is None:
+        return decision
+    p_ItemTool = target_box.X_WItem.inverse() @ decision.X_WToolGrasp.translation()
+    outside = np.maximum(np.abs(p_ItemTool) - np.asarray(target_box.size_m) / 2, 0.0)
+    miss_m = float(np.linalg.norm(outside))
+    if miss_m > max_miss_m:
+        p_W = np.round(decision.X_WToolGrasp.translation(), 3).tolist()
+        raise GraspDecisionError(
+            f"the segment's grasp at p_W = {p_W} "
+            f"lies {miss_m * 1000:.0f} mm outside the fitted item (at most "
+            f"{max_miss_m * 1000:.0f} mm): it would grip something else"
+        )
+    return decision
 
 
 def _segment_fallback(
@@ -448,6 +500,7 @@ __all__ = [
     "approach_waypoints",
     "base_pose_W",
     "check_plan_path",
+    "check_grasp_on_fitted_item",
     "carry_waypoints",
     "lift_waypoints",
     "missing_target_detail",

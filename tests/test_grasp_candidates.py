@@ -17,7 +17,7 @@ from shelfpick.planning.grasp_candidates import (
     grasp_candidates,
     horizontal_axes_Bin,
 )
-from shelfpick.planning.grasp_layout import blocked_voxels, held_box_Tool
+from shelfpick.planning.grasp_layout import between_pads_voxels, blocked_voxels, held_box_Tool
 
 X_WShelf = RigidTransform()
 BIN = "bin_K"
@@ -285,3 +285,56 @@ def test_the_held_item_carried_out_counts_what_it_would_sweep_along():
     own = np.array([p_grasp + [-0.055, 0.0, -0.015]])
     assert blocked_voxels(np.concatenate([aside, own]), way_out, R_BinTool, 0.03,
                           held_Tool=held) == 0
+
+
+def test_an_item_lying_on_a_flat_target_refuses_the_pinches_that_would_close_on_it():
+    # A 30 mm flat box with a 35 mm card lying on its middle: a top pinch across the box's
+    # width has the card between its pads above the box, and closes on it.
+    X_WBin, half = bin_frame()
+    box = item_on_floor((0.0, 0.0), (0.16, 0.08, 0.03))
+    alone = grasp_candidates(box, X_WShelf, BIN, X_WBase)
+    floor = -half[2]
+    card_Bin = _voxel_slab_Bin((-0.05, 0.05), (-0.035, 0.035), (floor + 0.035, floor + 0.065))
+    with_card = grasp_candidates(box, X_WShelf, BIN, X_WBase,
+                                 obstacle_points_W=X_WBin.multiply(card_Bin.T).T)
+    assert any(c.kind == TOP for c in usable(alone))
+    assert not usable(with_card)
+    reason = "between the pads, off the target: the fingers would close on it too"
+    assert any(reason in c.refused for c in with_card if c.kind == TOP)
+    # Without the rule, the card's voxels leave the upright top pinches planned.
+    lax = GraspCandidatesConfig(max_between_pads_voxels=10**6)
+    assert any(c.kind == TOP for c in usable(grasp_candidates(
+        box, X_WShelf, BIN, X_WBase, obstacle_points_W=X_WBin.multiply(card_Bin.T).T,
+        config=lax)))
+    # The same card by the bin's far wall, clear of the pads, refuses none of them so.
+    away_Bin = card_Bin + np.array([0.0, half[1] - 0.05, 0.0])
+    away = grasp_candidates(box, X_WShelf, BIN, X_WBase,
+                            obstacle_points_W=X_WBin.multiply(away_Bin.T).T)
+    assert not any("between the pads" in c.refused for c in away)
+
+
+def test_between_pads_voxels_counts_only_what_lies_off_the_target_between_the_pads():
+    # The tool at the origin closing along world y, the pads 40 mm out, the fingers along z;
+    # the target a 60 mm cube at the origin.
+    box = TargetBox(X_WItem=RigidTransform(), size_m=np.array([0.06, 0.06, 0.06]))
+    X_WTool = RigidTransform()
+    margin = 0.01
+    opening = 0.04
+
+    def count(points):
+        return between_pads_voxels(np.array(points), X_WTool, opening, box, margin)
+
+    assert count([[0.0, 0.0, 0.0], [0.0, 0.02, 0.02]]) == 0  # the target itself
+    assert count([[0.0, 0.035, 0.0], [0.0, 0.0, 0.038]]) == 0  # its border, within the margin
+    assert count([[0.0, 0.0, 0.039], [0.0, 0.0, -0.039]]) == 0  # but past the pads' length
+    assert count([[0.0, 0.0, 0.0], [0.0, 0.039, 0.0], [0.0, 0.0, 0.0]]) == 0
+    # Between the pads, off the target by more than the margin.
+    outside = [[0.0, 0.0, 0.0]]
+    assert count(outside) == 0
+    wide = TargetBox(X_WItem=RigidTransform(), size_m=np.array([0.06, 0.02, 0.06]))
+    assert between_pads_voxels(np.array([[0.0, 0.03, 0.0], [0.0, -0.035, 0.01]]), X_WTool,
+                               opening, wide, margin) == 2
+    # Beside the pads (past the opening, or wider than the pad's width): not between them.
+    assert between_pads_voxels(np.array([[0.0, 0.045, 0.0], [0.02, 0.03, 0.0]]), X_WTool,
+                               opening, wide, margin) == 0
+    assert count(np.zeros((0, 3))) == 0

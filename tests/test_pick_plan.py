@@ -11,6 +11,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from shelfpick.models.humanoid import BASE_JOINTS, add_humanoid, nominal_positions
 from shelfpick.models.scene_config import OrderedPlace
 from shelfpick.models.shelf import bin_inner_box_W
+from shelfpick.planning.grasp import GraspDecision, GraspDecisionError
+from shelfpick.planning.grasp_candidates import TargetBox
 from shelfpick.planning.path_check import path_clearance
 from shelfpick.planning.pick_plan import (
     approach_waypoints,
@@ -18,6 +20,7 @@ from shelfpick.planning.pick_plan import (
     base_pose_W,
     blocked_approach_detail,
     carry_waypoints,
+    check_grasp_on_fitted_item,
     lift_waypoints,
     missing_target_detail,
     plan_pick,
@@ -228,3 +231,53 @@ def test_a_raise_that_would_sweep_the_hand_through_the_tote_swings_up_in_front_f
     # Without the tote in the model the straight raise is clear, and nothing changes.
     no_tote = build_planning_model(RigidTransform())
     assert raise_route(no_tote, dataclasses.replace(plan, raise_first=()), q_rest, base) == ()
+
+
+def _decision_at(p_W) -> GraspDecision:
+    return GraspDecision(
+        arm="right", X_WToolGrasp=RigidTransform(np.asarray(p_W, dtype=float)),
+        p_WToolAbove=np.zeros(3), p_WToolPregrasp=np.zeros(3), finger_open_m=0.05,
+        finger_closed_m=0.0, item_width_m=0.08, item_height_m=0.03, lift_m=0.03,
+        pitch_rad=0.0, tool_above_item_bottom_m=0.01,
+    )
+
+
+def test_the_segments_fallback_grasp_must_lie_on_the_fitted_item():
+    # The glue sticks (27 mm thick) fitted lying on a tissue box's top at z = 0.964 m: the
+    # segment's voxels, filled down to the floor, put the fallback's pinch at the box's middle.
+    fitted = TargetBox(RigidTransform([0.294, 0.249, 0.964]), np.array([0.11, 0.077, 0.027]))
+    on_box = _decision_at([0.319, 0.254, 0.892])
+    with pytest.raises(GraspDecisionError, match="58 mm outside the fitted item"):
+        check_grasp_on_fitted_item(on_box, fitted, 0.02)
+    # A pinch at the item's own height passes, as does any grasp without a fitted model.
+    on_item = _decision_at([0.319, 0.254, 0.960])
+    assert check_grasp_on_fitted_item(on_item, fitted, 0.02) is on_item
+    assert check_grasp_on_fitted_item(on_box, None, 0.02) is on_box
+    # Within the margin of its box.
+    near = _decision_at([0.294, 0.249, 0.964 + 0.0135 + 0.015])
+    assert check_grasp_on_fitted_item(near, fitted, 0.02) is near
+
+
+def test_a_target_lying_on_another_item_is_not_gripped_by_that_item(robot):
+    # The glue sticks fitted lying on a tissue box's top in bin_H: the segment's voxels (filled
+    # down to the floor under the target's shell) span the box too, so the segment box's pinches
+    # and the fallback would grip the box's middle. Each is refused, naming why.
+    q, base = robot
+    X_WBin = bin_inner_box_W("bin_H", RigidTransform())
+    floor = X_WBin.X_ShelfBin.translation() + [-0.02, 0.0, -X_WBin.half_size_m[2]]
+    tissue = box_points(floor + [0.0, 0.0, 0.055], (0.12, 0.115, 0.11), num=12)
+    sticks_center = floor + [0.0, 0.0, 0.11 + 0.0135]
+    sticks = box_points(sticks_center, (0.11, 0.077, 0.027), num=6)
+    fitted = TargetBox(RigidTransform(sticks_center), np.array([0.11, 0.077, 0.027]))
+    # Neighbours stand beside the sticks where the model's front pinch puts its pads.
+    beside = np.vstack([box_points(sticks_center + [0.0, side * 0.055, 0.0], (0.1, 0.01, 0.02))
+                        for side in (-1, 1)])
+    segment = np.vstack([sticks, tissue])
+    with pytest.raises(ReachPlanError) as info:
+        plan_pick(segment, segment.mean(axis=0), RigidTransform(), "bin_H", OrderedPlace(), q,
+                  base, target_box=fitted, obstacle_points_W=np.vstack([tissue, beside]))
+    detail = info.value.detail
+    assert "outside the fitted item" in detail and "it would grip something else" in detail
+    segment_box = [c for c in info.value.candidates if c.name.startswith("segment box: ")]
+    assert segment_box and all(c.refused for c in segment_box)
+    assert not any(c.outcome == "planned" for c in info.value.candidates)
