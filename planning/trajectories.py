@@ -18,7 +18,7 @@ import dataclasses
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
-from shelfpick.models.humanoid import GRIPPER_OPEN_M
+from shelfpick.models.humanoid import GRIPPER_REST_M
 
 _REST_TO_REST_PEAK_FACTOR = 1.5
 _CHECK_SAMPLES_PER_SEGMENT = 40
@@ -139,8 +139,8 @@ class GripperRamp:
         duration_s: How long it takes; 0 holds ``to_m``.
     """
 
-    from_m: float = GRIPPER_OPEN_M
-    to_m: float = GRIPPER_OPEN_M
+    from_m: float = GRIPPER_REST_M
+    to_m: float = GRIPPER_REST_M
     start_s: float = 0.0
     duration_s: float = 0.0
 

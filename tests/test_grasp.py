@@ -95,7 +95,7 @@ def test_flat_item_is_grasped_at_its_centroid_under_a_pitched_hand():
     assert grasp.pitch_rad > np.deg2rad(20)
     # ... and the palm then passes over the shirt, so the tool goes to the centroid's depth.
     assert p_grasp[0] == pytest.approx(centroid[0])
-    assert grasp.finger_open_m == pytest.approx(GRIPPER_OPEN_M)  # 0.17 + 2 x 0.02 > 0.20: capped
+    assert grasp.finger_open_m == pytest.approx(0.17 / 2 + GraspConfig().finger_gap_margin_m)
 
 
 def test_a_few_stray_voxels_above_a_flat_item_do_not_move_its_grasp():
@@ -121,9 +121,9 @@ def test_item_top_is_the_highest_layer_holding_enough_voxels():
 
 
 def test_item_wider_than_the_open_gripper_is_refused_with_its_width():
-    size = (0.10, 0.24, 0.05)
+    size = (0.10, 0.25, 0.05)
     centroid, _ = on_floor("bin_H", (0.0, 0.0), size)
-    with pytest.raises(GraspDecisionError, match="0.240 m wide"):
+    with pytest.raises(GraspDecisionError, match="0.250 m wide"):
         decide_grasp(box_points(centroid, size), centroid, X_WShelf, "bin_H", X_WBase)
 
 
@@ -172,9 +172,9 @@ def test_finger_openings_clear_the_item_and_squeeze_past_it():
     assert finger_openings_m(0.11, GraspConfig(squeeze_m=0.035)) == pytest.approx((0.075, 0.02))
     # Narrow items: the opening's floor; the squeeze never commands a negative opening.
     assert finger_openings_m(0.01, config) == pytest.approx((0.03, 0.0))
-    assert finger_openings_m(0.18, config) == pytest.approx((GRIPPER_OPEN_M, 0.07))  # capped
-    with pytest.raises(GraspDecisionError, match="0.195 m wide"):
-        finger_openings_m(0.195, config)
+    assert finger_openings_m(0.23, config) == pytest.approx((GRIPPER_OPEN_M, 0.095))  # capped
+    with pytest.raises(GraspDecisionError, match="0.245 m wide"):
+        finger_openings_m(0.245, config)
 
 
 def test_a_high_tool_is_level_and_a_low_one_pitches_down_over_the_lip():

@@ -113,7 +113,7 @@ def test_a_rotated_item_is_pinched_across_its_own_axis():
 
 
 def test_an_item_wider_than_the_gripper_in_every_direction_is_refused():
-    box = item_on_floor((0.0, 0.0), (0.26, 0.23, 0.05))
+    box = item_on_floor((0.0, 0.0), (0.27, 0.25, 0.05))
     candidates = grasp_candidates(box, X_WShelf, BIN, X_WBase)
     assert not usable(candidates)
     assert any(f"{2 * GRIPPER_OPEN_M:.3f} m" in c.refused for c in candidates)

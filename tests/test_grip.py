@@ -78,7 +78,7 @@ def test_fingers_that_stopped_wide_open_past_their_stop_to_let_go():
     # A grip narrower than the approach's opening opens to that opening.
     assert release_opening_m(0.05, 0.06, 0.015) == pytest.approx(0.06)
     # Never past the gripper's travel.
-    assert release_opening_m(0.19, 0.06, 0.015) == pytest.approx(GRIPPER_OPEN_M)
+    assert release_opening_m(0.24, 0.06, 0.015) == pytest.approx(GRIPPER_OPEN_M)
     with pytest.raises(ValueError, match="margin_m must be finite and >= 0, got -0.01"):
         release_opening_m(0.1, 0.06, -0.01)
     with pytest.raises(ValueError, match="gap_m"):

@@ -178,11 +178,11 @@ def test_an_item_wider_than_the_gripper_is_reach_infeasible(robot):
     q, base = robot
     box = bin_inner_box_W("bin_H", RigidTransform())
     centroid = box.X_ShelfBin.translation() + [0.0, 0.0, -box.half_size_m[2] + 0.025]
-    points = box_points(centroid, (0.22, 0.24, 0.05))
+    points = box_points(centroid, (0.26, 0.25, 0.05))
     with pytest.raises(ReachPlanError) as info:
         plan_pick(points, centroid, RigidTransform(), "bin_H", OrderedPlace(), q, base)
     assert info.value.reason == REACH_INFEASIBLE
-    assert "0.240 m wide" in info.value.detail
+    assert "0.250 m wide" in info.value.detail
 
 
 def test_the_body_sees_the_tote_outside_the_arm_check():
