@@ -26,9 +26,9 @@ Each hand is a parallel gripper: a palm and two actuated prismatic fingers; a fi
 is its pad's distance from the hand's center plane, 0 (closed, pads touching) .. 0.125 m (open,
 0.25 m gap: the knit gloves, the joke book and the plush toys lie 0.20-0.25 m wide along some of
 their axes in the bins); at rest the fingers stand 0.10 m out (0.20 m apart). The palm is 0.14 m
-wide, so open fingers stand beyond it. The tool frame ``{side}_hand_tool`` sits midway between the two pads' centers,
-+z pointing out of the palm along the fingers (the approach direction), +y along finger_1's
-opening direction (the closing direction is along y).
+wide, so open fingers stand beyond it. The tool frame ``{side}_hand_tool`` sits midway between
+the two pads' centers, +z pointing out of the palm along the fingers (the approach direction),
++y along finger_1's opening direction (the closing direction is along y).
 
 Every joint has a PD-controlled actuator (``<drake:controller_gains>``). On a discrete
 MultibodyPlant (SAP-family contact approximation, e.g. the default ``lagged``), the model
@@ -82,7 +82,7 @@ LEFT_TOOL_FRAME = "left_hand_tool"
 RIGHT_TOOL_FRAME = "right_hand_tool"
 
 GRIPPER_OPEN_M = 0.125  # per finger: 0.25 m between the pads (the stroke)
-GRIPPER_REST_M = 0.10  # per finger, at rest and on the way: 0.20 m, within the hand's body's span
+GRIPPER_REST_M = 0.10  # per finger while no grasp commands it (looking around, the idle arm)
 GRIPPER_CLOSED_M = 0.0  # pads touching; on an item of width w the PD squeezes with kp w / 2
 # The pelvis joint squats down 0.20 m and lifts the torso up 0.15 m (a torso lift, as mobile
 # manipulators have): with shoulders at 1.25 m standing, rows D-F (floors at 1.33 m) need the lift.
