@@ -32,8 +32,8 @@ def test_finger_placement_takes_the_margin_from_the_wall_side():
     assert shift == pytest.approx((0.038 - 0.05) / 2)
     flush = finger_placement(0.03, (0.031, np.inf), MARGINS)
     assert isinstance(flush, str) and "no room for a finger" in flush and "+ side" in flush
-    too_wide = finger_placement(0.105, (np.inf, np.inf), MARGINS)
-    assert isinstance(too_wide, str) and "0.210 m wide" in too_wide
+    too_wide = finger_placement(0.13, (np.inf, np.inf), MARGINS)
+    assert isinstance(too_wide, str) and "0.260 m wide" in too_wide
 
 
 def test_max_inner_distance_counts_the_pad_thickness_and_its_extent():

@@ -145,8 +145,10 @@ def test_the_reach_presses_and_drags_the_fingertips_as_planned():
 
 
 def test_the_controller_nudges_a_target_no_grasp_fits_then_looks_again_and_plans_once_more():
-    # Wider than the open gripper every way, 6 mm from bin_L's -y wall: no grasp plans.
-    size = np.array([0.21, 0.21, 0.03])
+    # A flat box 6 mm from bin_L's -y wall, longer than the open gripper along the bin's
+    # depth: no finger fits by the wall, and from above the pads would touch its 12 mm sides
+    # on a strip: no grasp plans.
+    size = np.array([0.26, 0.21, 0.012])
     box = bin_inner_box_W("bin_L", RigidTransform())
     half = box.half_size_m
     p_W = box.X_ShelfBin @ np.array([0.0, -(half[1] - 0.006 - size[1] / 2),
@@ -163,7 +165,7 @@ def test_the_controller_nudges_a_target_no_grasp_fits_then_looks_again_and_plans
     memory = alone.advance_until({PickMode.NUDGE, PickMode.APPROACH, PickMode.FAILED}, 5.0)
     assert memory.mode == PickMode.NUDGE, memory.failure_detail
     (move,) = memory.nudge_moves
-    assert move["wall_side"] == "-y" and "0.210 m wide" in move["why"]
+    assert move["wall_side"] == "-y" and "no room for a finger" in move["why"]
     reach = memory.nudge_reach
     arm = reach.take.arm
     model = build_planning_model(RigidTransform(), OrderedPlace())
