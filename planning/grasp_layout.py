@@ -258,6 +258,13 @@ def between_pads_voxels(
     An item lying on a flat target, or leaning on its side in the fingers' span, is not in the
     open hand's way (:func:`blocked_voxels`), yet the pads close on it first, and the grip holds
     it instead of, or beside, the target.
+
+    Args:
+        obstacles_W: (N, 3) the other items' voxel centers.
+        X_WTool: The tool's pose at the grasp (+z along the fingers, +y closing).
+        opening_m: Each finger's distance from the tool's axis while open.
+        box: The target's box (the fitted model's).
+        margin_m: How far the box is grown before what lies in it is left out.
     """
     obstacles_W = np.asarray(obstacles_W, dtype=float).reshape(-1, 3)
     if len(obstacles_W) == 0:

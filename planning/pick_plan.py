@@ -177,17 +177,25 @@ def _refuse_off_fitted_item(
                                                     config)
 
 
-def check_grasp_on_fitted_item(decision: GraspDecision, target_box: TargetBox | None,
-                    max_miss_m: float) -> GraspDecision:
-    """``decision``, when its tool lies on the fitted model (or there is none).
+def check_grasp_on_fitted_item(
+    decision: GraspDecision, target_box: TargetBox | None, max_miss_m: float
+) -> GraspDecision:
+    """Returns ``decision`` when its tool lies on the fitted model (or there is no model).
 
     The fallback pinches the segment's voxels, which the map fills down to the floor under the
     target's shell: with the target lying on another item, its tool lands in that item, and the
     grip carries the wrong one off the shelf. Every grasp on the fitted model was refused or
-    infeasible by then, so a fallback off it is refused too.
+    infeasible by then, so a fallback off it is refused too. The test is on the tool's point,
+    not on the pads' span: a pinch on an item thinner than the pads are wide, whose tool rides
+    above it, counts as off it.
+
+    Args:
+        decision: The grasp (the segment box's candidate or the fallback).
+        target_box: The fitted model as a box, or None.
+        max_miss_m: How far outside the model's box the tool may lie.
 
     Raises:
-        GraspDecisionError: naming how far outside the fitted model the tool lies.
+        GraspDecisionError: naming the tool's position and how far outside the model it lies.
     """
     if target_box is None:
         return decision
