@@ -125,6 +125,7 @@ def plan_pick(
         ValueError: for malformed input.
     """
     grasp_config = grasp_config or GraspConfig()
+    candidates_config = candidates_config or GraspCandidatesConfig()
     model = build_planning_model(X_WShelf, ordered_place)
     X_WBase = base_pose_W(q_now, base_indices)
     attempt = _CandidateTrial(model, q_now, ordered_place, grasp_config, reach_config,
@@ -150,20 +151,18 @@ def plan_pick(
         if plan is not None:
             plan.candidates = candidates
             return plan
-    miss_m = (candidates_config or GraspCandidatesConfig()).fallback_max_miss_m
     return _segment_fallback(attempt, candidates, lambda: check_grasp_on_fitted_item(decide_grasp(
         target_points_W, centroid_W, X_WShelf, bin_name, X_WBase, grasp_config
-    ), target_box, miss_m))
+    ), target_box, candidates_config.fallback_max_miss_m))
 
 
 def _refuse_off_fitted_item(
     candidates: list[GraspCandidate], target_box: TargetBox, obstacle_points_W: np.ndarray | None,
-    config: GraspCandidatesConfig | None,
+    config: GraspCandidatesConfig,
 ) -> None:
     """Refuses the segment box's candidates that would grip something besides the fitted item:
     the box spans whatever the segment's voxels cover (an item the target lies on, one lying on
     it), so its pinches are checked against the fitted model, as the model's own are."""
-    config = config or GraspCandidatesConfig()
     obstacles_W = np.zeros((0, 3)) if obstacle_points_W is None else obstacle_points_W
     for candidate in candidates:
         if candidate.refused or candidate.decision is None:
